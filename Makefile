@@ -1,0 +1,36 @@
+# All set-up is done by these targets themselves: `make demo`, `make test`.
+PY ?= python3
+VENV := .venv
+VPY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: venv demo test lint typecheck pytest bench vcan clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(VPY) || $(PY) -m venv $(VENV)
+	$(VPY) -m pip install -q --upgrade pip
+	$(VPY) -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(VPY) -m hil.demo
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+typecheck: $(STAMP)
+	$(VENV)/bin/mypy firmware plant_sim can_dbc hil
+
+pytest: $(STAMP)
+	$(VPY) -m pytest -q
+
+test: lint typecheck pytest
+
+bench: $(STAMP)
+	$(VPY) bench/bench_plant.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info out

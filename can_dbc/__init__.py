@@ -1,0 +1,40 @@
+"""The CAN contract of the WSP HIL rig: ``wsp.dbc`` and a codec built on it."""
+
+from can_dbc._db import DBC_PATH, load_database
+from can_dbc.codec import (
+    AliveCounterChecker,
+    BogieMode,
+    Codec,
+    CodecError,
+    CounterCheck,
+    CounterError,
+    CounterStatus,
+    CrcError,
+    E2EError,
+    FrameError,
+    FrameFormatError,
+    FrameLengthError,
+    SignalError,
+    UnknownFrameError,
+    e2e_crc,
+)
+
+__all__ = [
+    "DBC_PATH",
+    "AliveCounterChecker",
+    "BogieMode",
+    "Codec",
+    "CodecError",
+    "CounterCheck",
+    "CounterError",
+    "CounterStatus",
+    "CrcError",
+    "E2EError",
+    "FrameError",
+    "FrameFormatError",
+    "FrameLengthError",
+    "SignalError",
+    "UnknownFrameError",
+    "e2e_crc",
+    "load_database",
+]

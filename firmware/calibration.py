@@ -1,0 +1,209 @@
+"""Calibration of the controller core: a typed TOML file into a frozen dataclass.
+
+``load_calibration(path=None)`` reads ``firmware/calibration/default.toml`` (or ``path``),
+checks every field's type, unit range and consistency, and returns a ``Calibration``.
+Any problem raises ``CalibrationError`` (a ValueError) naming the file, the field, what
+is wrong and how to fix it.  The values stay in SI/engineering units here; they are
+converted to fixed point once, in ``firmware.core.init``.
+
+This module does file I/O and is therefore not part of the pure core; the core only
+reads the attributes of the dataclass.  It cannot check that the values are *right*
+for a vehicle (e.g. that a radius matches the wheel actually fitted), only that they
+are plausible and that their fixed-point forms fit their C types.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+N_WHEELSETS = 6
+MAX_BANDS = 8
+
+DEFAULT_PATH = Path(__file__).resolve().parent / "calibration" / "default.toml"
+
+
+class CalibrationError(ValueError):
+    """A calibration file (or mapping) that cannot be used.
+
+    Attributes: ``source`` (file path or description), ``field`` ("section.key", or ""
+    for the whole file), ``problem`` and ``fix`` (plain sentences).
+    """
+
+    def __init__(self, source: str, field: str, problem: str, fix: str) -> None:
+        self.source = source
+        self.field = field
+        self.problem = problem
+        self.fix = fix
+        where = f"{source}: field '{field}'" if field else source
+        super().__init__(f"{where}: {problem}; fix: {fix}")
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Controller calibration in engineering units (see default.toml for the sources)."""
+
+    pulses_per_rev: int
+    """pulses/rev, encoder of every wheelset. Source: project brief (100)."""
+    wheel_radius_m: tuple[float, ...]
+    """m, rolling radius of wheelsets 0..5. Source: 920 mm wheels (notes/physics.md)."""
+    tick_period_s: float
+    """s, controller tick period (nominal dt of eq 16-17). Source: paper sec. 2 (10 Hz)."""
+    a_min_mps2: float
+    """m/s^2, a_min of eq (16)-(17), negative. Source: paper sec. 3 (-1.5)."""
+    cutoff_speed_kmh: float
+    """km/h, WSP off below this v_est. Source: paper sec. 3, UIC (3 km/h)."""
+    band_lower_kmh: tuple[float, ...]
+    """km/h, lower edge of each v_est band, first 0, increasing. Source: Table 2."""
+    creep_threshold_pct: tuple[float, ...]
+    """%, reference creep per band (release above it). Source: Table 2."""
+
+
+# (section, key, kind, low, high, hint).  kind: "int", "float", "floats".
+_FIELDS: tuple[tuple[str, str, str, float, float, str], ...] = (
+    ("encoder", "pulses_per_rev", "int", 1, 1000, "an integer number of pulses per turn"),
+    ("encoder", "wheel_radius_m", "floats", 0.1, 1.0, "six radii in metres, e.g. 0.46"),
+    ("timing", "tick_period_s", "float", 0.01, 0.3, "the tick period in seconds, e.g. 0.1"),
+    ("estimator", "a_min_mps2", "float", -10.0, -0.01, "a negative deceleration, e.g. -1.5"),
+    ("logic", "cutoff_speed_kmh", "float", 0.0, 50.0, "a speed in km/h, e.g. 3.0"),
+    ("logic", "band_lower_kmh", "floats", 0.0, 400.0, "increasing km/h edges starting at 0"),
+    ("logic", "creep_threshold_pct", "floats", 0.01, 50.0, "percent creep per band, e.g. 1.0"),
+)
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _check_value(src: str, name: str, kind: str, v: Any, lo: float, hi: float, hint: str) -> Any:
+    def bad(problem: str) -> CalibrationError:
+        return CalibrationError(src, name, problem, f"write {hint} (allowed {lo} .. {hi})")
+
+    if kind == "int":
+        if not isinstance(v, int) or isinstance(v, bool):
+            raise bad(f"expected an integer, got {type(v).__name__} {v!r}")
+        if not lo <= v <= hi:
+            raise bad(f"{v} is out of range")
+        return v
+    if kind == "float":
+        if not _number(v):
+            raise bad(f"expected a number, got {type(v).__name__} {v!r}")
+        x = float(v)
+        if not math.isfinite(x) or not lo <= x <= hi:
+            raise bad(f"{v} is out of range")
+        return x
+    if not isinstance(v, list) or not v:
+        raise bad(f"expected a non-empty array of numbers, got {type(v).__name__} {v!r}")
+    out = []
+    for i, item in enumerate(v):
+        if not _number(item):
+            raise bad(f"element {i} is {type(item).__name__} {item!r}, not a number")
+        x = float(item)
+        if not math.isfinite(x) or not lo <= x <= hi:
+            raise bad(f"element {i} = {item} is out of range")
+        out.append(x)
+    return tuple(out)
+
+
+def calibration_from_mapping(data: dict[str, Any], source: str = "<mapping>") -> Calibration:
+    """Build and validate a Calibration from parsed TOML (sections of key/values)."""
+    known: dict[str, set[str]] = {}
+    for section, key, _, _, _, _ in _FIELDS:
+        known.setdefault(section, set()).add(key)
+    for section, body in data.items():
+        if section not in known:
+            raise CalibrationError(
+                source, section, "unknown section", f"use only {sorted(known)} (check spelling)"
+            )
+        if not isinstance(body, dict):
+            raise CalibrationError(
+                source, section, "is not a table", f"write it as a [{section}] table"
+            )
+        for key in body:
+            if key not in known[section]:
+                raise CalibrationError(
+                    source,
+                    f"{section}.{key}",
+                    "unknown field",
+                    f"use only {sorted(known[section])} in [{section}] (check spelling)",
+                )
+    values: dict[str, Any] = {}
+    for section, key, kind, lo, hi, hint in _FIELDS:
+        name = f"{section}.{key}"
+        body = data.get(section)
+        if not isinstance(body, dict) or key not in body:
+            raise CalibrationError(
+                source, name, "is missing", f"add '{key} = ...' under [{section}] ({hint})"
+            )
+        values[key] = _check_value(source, name, kind, body[key], lo, hi, hint)
+
+    radii = values["wheel_radius_m"]
+    if len(radii) != N_WHEELSETS:
+        raise CalibrationError(
+            source,
+            "encoder.wheel_radius_m",
+            f"has {len(radii)} radii",
+            f"give exactly {N_WHEELSETS}, one per wheelset 1..6",
+        )
+    bands = values["band_lower_kmh"]
+    thresholds = values["creep_threshold_pct"]
+    if bands[0] != 0.0:
+        raise CalibrationError(
+            source, "logic.band_lower_kmh", f"starts at {bands[0]}", "make the first edge 0.0"
+        )
+    for i in range(1, len(bands)):
+        if bands[i] <= bands[i - 1]:
+            raise CalibrationError(
+                source,
+                "logic.band_lower_kmh",
+                f"edge {i} ({bands[i]}) is not above edge {i - 1} ({bands[i - 1]})",
+                "list the band edges in strictly increasing order",
+            )
+    if len(bands) > MAX_BANDS:
+        raise CalibrationError(
+            source, "logic.band_lower_kmh", f"has {len(bands)} bands", f"use at most {MAX_BANDS}"
+        )
+    if len(thresholds) != len(bands):
+        raise CalibrationError(
+            source,
+            "logic.creep_threshold_pct",
+            f"has {len(thresholds)} values for {len(bands)} bands",
+            "give one threshold per entry of band_lower_kmh",
+        )
+    return Calibration(
+        pulses_per_rev=values["pulses_per_rev"],
+        wheel_radius_m=radii,
+        tick_period_s=values["tick_period_s"],
+        a_min_mps2=values["a_min_mps2"],
+        cutoff_speed_kmh=values["cutoff_speed_kmh"],
+        band_lower_kmh=bands,
+        creep_threshold_pct=thresholds,
+    )
+
+
+def load_calibration(path: str | Path | None = None) -> Calibration:
+    """Read and validate a calibration TOML file (default: firmware/calibration/default.toml).
+
+    Raises CalibrationError (never OSError or a TOML parser error) if the file cannot be
+    read, is not valid TOML, or any field is missing, unknown, mistyped or out of range.
+    """
+    p = DEFAULT_PATH if path is None else Path(path)
+    src = str(p)
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise CalibrationError(
+            src, "", f"cannot be read ({exc.strerror or exc})", "check the path and permissions"
+        ) from None
+    except UnicodeDecodeError:
+        raise CalibrationError(src, "", "is not UTF-8 text", "save it as UTF-8") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise CalibrationError(
+            src, "", f"is not valid TOML ({exc})", "correct the syntax at that line"
+        ) from None
+    return calibration_from_mapping(data, src)

@@ -1,0 +1,178 @@
+"""The WSP controller core: ``init`` / ``reset`` / ``step``, pure and allocation-free.
+
+    st = init(load_calibration())          # once: fixed-point constants, zeroed state
+    inp, out = CoreInputs(), CoreOutputs() # once: preallocated records
+    every 100 ms:  (adapter fills inp) ; step(st, inp, out) ; (adapter sends out)
+
+``step`` is one tick of the paper's controller (sec. 3): wheel speeds from the encoder
+readings (firmware.wheel_speed), v_est by eq (15)-(17) (firmware.estimator), creep by
+eq (14), Table 2 threshold and the bogie valve pairs (firmware.slide_logic).  It uses
+integers only (formats in firmware.fixed), builds no object, does no I/O, reads no
+clock and never raises: abnormal inputs become bits in ``out.faults``
+(firmware.faults).  Before the first speed estimate (first tick after reset) it reports
+NOT_READY and commands FILL on every bogie.
+
+What it cannot do: it knows time only from the encoder clocks and its own tick count
+(dt of eq 16 is the nominal period, whatever the real spacing of the calls); it does
+not latch faults, run safety timers or watch its own timing: those belong to the
+safety issue and the process around the core.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from firmware.estimator import estimate, extrapolate
+from firmware.faults import NO_VALID_WHEEL, NOT_READY, WIDTH_VIOLATION
+from firmware.fixed import CLOCK_MOD, I32_MAX, Q16_ONE, U16_MASK, US_PER_S, to_fixed, violations_i32
+from firmware.slide_logic import (
+    BOGIE_FILL,
+    BOGIE_HOLD,
+    BOGIE_RELEASE,
+    bogie_decision,
+    creep_q16,
+    threshold_q16,
+)
+from firmware.state import N_WHEELSETS, CoreInputs, CoreOutputs, CoreState
+from firmware.wheel_speed import update_wheel
+
+if TYPE_CHECKING:
+    from firmware.calibration import Calibration
+
+__all__ = ["CoreInputs", "CoreOutputs", "CoreState", "init", "reset", "step"]
+
+KMH_PER_MPS = 3.6
+WIDTH_VIOLATIONS_MAX = 0xFFFFFFFF  # uint32 saturation
+
+
+def init(calibration: Calibration, debug: bool = False) -> CoreState:
+    """Derive the fixed-point constants from a Calibration (the only float code) and
+    return a reset CoreState.  ``debug=True`` checks intermediates against their widths.
+
+    The calibration must have been validated (``firmware.calibration``); its ranges are
+    what keep every constant inside its C type.
+    """
+    cal = calibration
+    st = CoreState()
+    q = float(Q16_ONE)
+    for j in range(N_WHEELSETS):
+        pitch_m = 2.0 * math.pi * cal.wheel_radius_m[j] / cal.pulses_per_rev
+        st.k_pulse[j] = to_fixed(pitch_m * US_PER_S, q)  # int64
+    st.tick_us = to_fixed(cal.tick_period_s, US_PER_S)
+    # Longest gap (ticks) after which a sample can still be differenced in the 20-bit
+    # clock, keeping one tick of margin for sampling jitter: (gap + 1) ticks <= 2**20 - 1 tick.
+    st.max_gap_ticks = (CLOCK_MOD - 2 * st.tick_us) // st.tick_us
+    st.amin_dt = to_fixed(cal.a_min_mps2 * cal.tick_period_s, q)
+    st.cutoff = to_fixed(cal.cutoff_speed_kmh / KMH_PER_MPS, q)
+    st.band_lower = [to_fixed(b / KMH_PER_MPS, q) for b in cal.band_lower_kmh]
+    st.threshold = [to_fixed(p / 100.0, q) for p in cal.creep_threshold_pct]
+    st.n_bands = len(st.band_lower)
+    st.debug = bool(debug)
+    reset(st)
+    return st
+
+
+def reset(state: CoreState) -> None:
+    """Zero the dynamic state in place (constants kept): the next step is a first tick."""
+    st = state
+    for j in range(N_WHEELSETS):
+        st.seeded[j] = 0
+        st.ready[j] = 0
+        st.fresh[j] = 0
+        st.age[j] = 0
+        st.prev_count[j] = 0
+        st.prev_sample[j] = 0
+        st.since_edge[j] = 0
+        st.speed[j] = 0
+    st.v_est = 0
+    st.v_est_ready = 0
+    st.tick = 0
+    st.width_violations = 0
+
+
+def step(state: CoreState, inputs: CoreInputs, outputs: CoreOutputs) -> None:
+    """One 100 ms tick: read ``inputs``, update ``state``, write ``outputs`` in place."""
+    st = state
+    out = outputs
+    counts = inputs.pulse_count
+    edges = inputs.edge_time_us
+    samples = inputs.sample_time_us
+    valids = inputs.valid
+    speed = st.speed
+    ready = st.ready
+    fresh = st.fresh
+    viol_before = st.width_violations
+
+    tick = st.tick
+    out.tick = tick
+    st.tick = (tick + 1) & U16_MASK
+
+    # Wheel speeds, and eq (15): fastest wheelset measured this tick.
+    faults = 0
+    v_max = -1
+    j = 0
+    while j < N_WHEELSETS:
+        faults |= update_wheel(st, j, counts[j], edges[j], samples[j], valids[j])
+        if fresh[j] != 0 and speed[j] > v_max:
+            v_max = speed[j]
+        j += 1
+
+    # Eq (16)-(17).
+    if v_max >= 0:
+        v_est = estimate(v_max, st.v_est, st.v_est_ready, st.amin_dt)
+        st.v_est = v_est
+        st.v_est_ready = 1
+    elif st.v_est_ready != 0:
+        v_est = extrapolate(st.v_est, st.amin_dt)
+        st.v_est = v_est
+        faults |= NO_VALID_WHEEL
+    else:
+        v_est = 0
+
+    creep = out.creep
+    wheel_speed = out.wheel_speed
+    j = 0
+    while j < N_WHEELSETS:
+        wheel_speed[j] = speed[j]
+        if ready[j] != 0:
+            creep[j] = creep_q16(v_est, speed[j])
+        else:
+            creep[j] = 0
+        j += 1
+
+    bogie_state = out.bogie_state
+    no_cmd = out.no_cmd
+    nc_cmd = out.nc_cmd
+    if st.v_est_ready == 0:
+        faults |= NOT_READY
+        b = 0
+        while b < 3:
+            bogie_state[b] = BOGIE_FILL
+            no_cmd[b] = 0
+            nc_cmd[b] = 0
+            b += 1
+    else:
+        thr = threshold_q16(st.band_lower, st.threshold, st.n_bands, v_est)
+        active = 1
+        if v_est < st.cutoff:
+            active = 0
+        b = 0
+        while b < 3:
+            a = 2 * b
+            mode = bogie_decision(creep[a], ready[a], creep[a + 1], ready[a + 1], thr, active)
+            bogie_state[b] = mode
+            no_cmd[b] = 1 if mode >= BOGIE_HOLD else 0
+            nc_cmd[b] = 1 if mode == BOGIE_RELEASE else 0
+            b += 1
+
+    if v_est > I32_MAX:  # cannot happen (speeds are saturated); kept for the C port
+        v_est = I32_MAX
+    out.v_est = v_est
+    if st.debug:
+        st.width_violations += violations_i32(v_est) + violations_i32(st.amin_dt)
+        if st.width_violations > WIDTH_VIOLATIONS_MAX:
+            st.width_violations = WIDTH_VIOLATIONS_MAX
+        if st.width_violations != viol_before:
+            faults |= WIDTH_VIOLATION
+    out.faults = faults

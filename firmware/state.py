@@ -1,0 +1,144 @@
+"""The core's three records: caller-owned state, inputs and outputs (C structs).
+
+All three are allocated once (``CoreInputs()``, ``CoreOutputs()``, ``core.init``) and
+then written in place; ``step`` never creates one.  Every field is an int or a list of
+ints of fixed length, with its C type in the comment.  Wheelsets are indexed 0..5,
+bogies 0..2, ``BOGIE_OF_WHEELSET = (0, 0, 1, 1, 2, 2)`` (docs/seams.md).
+
+These classes do not validate what a caller writes into them: ``step`` range-checks the
+input values and reports faults, but replacing a list by one of another length or type
+is a programming error outside the core's contract.
+"""
+
+from __future__ import annotations
+
+N_WHEELSETS = 6
+N_BOGIES = 3
+BOGIE_OF_WHEELSET = (0, 0, 1, 1, 2, 2)
+
+
+class CoreInputs:
+    """One tick's encoder readings, as the adapter latched them (docs/seams.md).
+
+    pulse_count[6]:    uint16, 12-bit wrapping pulse count.
+    edge_time_us[6]:   uint32, 20-bit wrapping encoder-clock time of the latest edge.
+    sample_time_us[6]: uint32, 20-bit wrapping encoder-clock time of the sample.
+    valid[6]:          uint8, 1 if a reading arrived for this tick and passed its checks.
+    """
+
+    __slots__ = ("pulse_count", "edge_time_us", "sample_time_us", "valid")
+
+    def __init__(self) -> None:
+        self.pulse_count: list[int] = [0] * N_WHEELSETS
+        self.edge_time_us: list[int] = [0] * N_WHEELSETS
+        self.sample_time_us: list[int] = [0] * N_WHEELSETS
+        self.valid: list[int] = [0] * N_WHEELSETS
+
+
+class CoreOutputs:
+    """One tick's results, written in place by ``step``.
+
+    no_cmd[3], nc_cmd[3]: uint8, valve solenoids per bogie, 1 = energised.
+    v_est:          int32, Q16.16 m/s, estimated vehicle speed (0 while NOT_READY).
+    wheel_speed[6]: int32, Q16.16 m/s, peripheral speed of each wheelset (0 = none yet).
+    creep[6]:       int32, Q16 (65536 = 100 %), eq (14); 0 for a wheelset without speed.
+    bogie_state[3]: uint8, 0 OFF, 1 FILL, 2 HOLD, 3 RELEASE (firmware.slide_logic).
+    faults:         uint32, this tick's bits of firmware.faults.
+    tick:           uint16, index of this step since reset, wrapping (first step = 0).
+    """
+
+    __slots__ = (
+        "no_cmd",
+        "nc_cmd",
+        "v_est",
+        "wheel_speed",
+        "creep",
+        "bogie_state",
+        "faults",
+        "tick",
+    )
+
+    def __init__(self) -> None:
+        self.no_cmd: list[int] = [0] * N_BOGIES
+        self.nc_cmd: list[int] = [0] * N_BOGIES
+        self.v_est: int = 0
+        self.wheel_speed: list[int] = [0] * N_WHEELSETS
+        self.creep: list[int] = [0] * N_WHEELSETS
+        self.bogie_state: list[int] = [0] * N_BOGIES
+        self.faults: int = 0
+        self.tick: int = 0
+
+
+class CoreState:
+    """Caller-owned controller state: constants from ``init`` plus the dynamic part.
+
+    Constants (fixed point, computed once by ``firmware.core.init``):
+      k_pulse[6]      int64  distance per pulse, speed_q16 = dc * k_pulse // dt_us
+      tick_us         int32  nominal tick period, us
+      max_gap_ticks   uint8  longest run of unusable readings after which the 20-bit
+                             clock can still be differenced (else re-seed)
+      amin_dt         int32  Q16.16 m/s, a_min * tick period (negative)
+      cutoff          int32  Q16.16 m/s, WSP off below it
+      band_lower[n]   int32  Q16.16 m/s, lower edge of each Table 2 band
+      threshold[n]    int32  Q16, creep threshold of each band
+      n_bands         uint8
+      debug           bool   check intermediates against their C widths
+    Dynamic (zeroed by ``reset``), per wheelset j:
+      seeded[j]       uint8  a previous reading is stored
+      ready[j]        uint8  speed[j] holds a measured speed
+      fresh[j]        uint8  speed[j] was measured on this tick (enters v_est)
+      age[j]          uint8  ticks since the last usable reading (saturating)
+      prev_count[j]   uint16 12-bit count of the last usable reading
+      prev_sample[j]  uint32 20-bit sample time of the last usable reading
+      since_edge[j]   int32  us from the latest edge to prev_sample (saturating)
+      speed[j]        int32  Q16.16 m/s
+    and: v_est (int32 Q16.16), v_est_ready (uint8), tick (uint16),
+    width_violations (uint32, saturating; debug mode).
+    """
+
+    __slots__ = (
+        "k_pulse",
+        "tick_us",
+        "max_gap_ticks",
+        "amin_dt",
+        "cutoff",
+        "band_lower",
+        "threshold",
+        "n_bands",
+        "debug",
+        "seeded",
+        "ready",
+        "fresh",
+        "age",
+        "prev_count",
+        "prev_sample",
+        "since_edge",
+        "speed",
+        "v_est",
+        "v_est_ready",
+        "tick",
+        "width_violations",
+    )
+
+    def __init__(self) -> None:
+        self.k_pulse: list[int] = [0] * N_WHEELSETS
+        self.tick_us: int = 0
+        self.max_gap_ticks: int = 0
+        self.amin_dt: int = 0
+        self.cutoff: int = 0
+        self.band_lower: list[int] = []
+        self.threshold: list[int] = []
+        self.n_bands: int = 0
+        self.debug: bool = False
+        self.seeded: list[int] = [0] * N_WHEELSETS
+        self.ready: list[int] = [0] * N_WHEELSETS
+        self.fresh: list[int] = [0] * N_WHEELSETS
+        self.age: list[int] = [0] * N_WHEELSETS
+        self.prev_count: list[int] = [0] * N_WHEELSETS
+        self.prev_sample: list[int] = [0] * N_WHEELSETS
+        self.since_edge: list[int] = [0] * N_WHEELSETS
+        self.speed: list[int] = [0] * N_WHEELSETS
+        self.v_est: int = 0
+        self.v_est_ready: int = 0
+        self.tick: int = 0
+        self.width_violations: int = 0

@@ -1,0 +1,81 @@
+"""Six encoders as a board's input stage sees them (docs/seams.md).
+
+Each encoder counts pulse edges of a toothed wheel (`pulses_per_rev` per turn) in a
+12-bit wrapping counter and latches, at each sample, the count, the time of the
+latest edge and the sample time, both in its own free-running 20-bit microsecond
+clock (an offset from plant time and a drift in ppm). Edge times are exact within
+the plant's integration: the wheel angle is integrated with the trapezoidal rule,
+so within a step the angle is quadratic in time and an edge's time is the root of
+that quadratic. There is no tooth-spacing error, jitter or missing tooth: add those
+as faults, not as noise painted on a speed.
+"""
+
+from __future__ import annotations
+
+import math
+
+COUNT_BITS = 12
+TIME_BITS = 20
+COUNT_MOD = 1 << COUNT_BITS
+TIME_MOD = 1 << TIME_BITS
+
+
+def edge_time_in_step(d_theta: float, omega0: float, omega1: float, h: float) -> float:
+    """Time tau in [0, h] at which theta(tau) - theta(0) = d_theta, where theta is
+    the trapezoidal-rule angle: theta(tau) = omega0 tau + (omega1 - omega0) tau^2 / (2h).
+    """
+    alpha = (omega1 - omega0) / h
+    disc = omega0 * omega0 + 2.0 * alpha * d_theta
+    root = math.sqrt(disc) if disc > 0.0 else 0.0
+    den = omega0 + root
+    if den <= 0.0:
+        return h
+    tau = 2.0 * d_theta / den
+    return min(h, max(0.0, tau))
+
+
+class EncoderBank:
+    """The six encoders' counters, clocks and latched readings (written in place)."""
+
+    def __init__(
+        self,
+        pulses_per_rev: int,
+        count_offset: tuple[int, ...],
+        clock_offset_us: tuple[int, ...],
+        clock_drift_ppm: tuple[float, ...],
+    ) -> None:
+        self.pitch_rad = 2.0 * math.pi / pulses_per_rev
+        self.count_offset = tuple(count_offset)
+        self.clock_offset_us = tuple(clock_offset_us)
+        self.clock_rate = tuple(1.0 + d * 1e-6 for d in clock_drift_ppm)
+        n = len(count_offset)
+        self.pulses = [0] * n  # edges seen since power-up (not wrapped)
+        self.last_edge_t = [0.0] * n  # plant time of the latest edge (power-up: 0)
+        self.latched_pulses = [0] * n  # pulses at the previous latch
+        # Latched readings, as the board reads them:
+        self.pulse_count = [c % COUNT_MOD for c in count_offset]
+        self.edge_time_us = [self.clock_us(j, 0.0) for j in range(n)]
+        self.sample_time_us = [self.clock_us(j, 0.0) for j in range(n)]
+
+    def clock_us(self, j: int, t: float) -> int:
+        """Encoder j's clock reading at plant time t, wrapped to 20 bits."""
+        return (int(math.floor(t * self.clock_rate[j] * 1e6)) + self.clock_offset_us[j]) % TIME_MOD
+
+    def advance(self, j: int, theta0: float, theta1: float, omega0: float, omega1: float,
+                t0: float, h: float) -> None:
+        """Account for wheel j turning from theta0 to theta1 during [t0, t0 + h]."""
+        pitch = self.pitch_rad
+        k1 = int(theta1 // pitch)
+        if k1 > self.pulses[j]:
+            self.pulses[j] = k1
+            self.last_edge_t[j] = t0 + edge_time_in_step(k1 * pitch - theta0, omega0, omega1, h)
+
+    def latch(self, t: float) -> None:
+        """Latch every encoder's reading at plant time t."""
+        edge_us = self.edge_time_us
+        for j in range(len(self.pulses)):
+            self.pulse_count[j] = (self.pulses[j] + self.count_offset[j]) % COUNT_MOD
+            if self.latched_pulses[j] != self.pulses[j]:
+                self.latched_pulses[j] = self.pulses[j]
+                edge_us[j] = self.clock_us(j, self.last_edge_t[j])
+            self.sample_time_us[j] = self.clock_us(j, t)

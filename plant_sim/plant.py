@@ -1,0 +1,424 @@
+"""The wagon plant: brake pneumatics, wheelsets, vehicle, encoders, one integrator.
+
+State (all SI, pressures absolute in Pa unless named `_g` for gauge):
+vehicle speed and distance; per wheelset angular speed and angle; per bogie the
+distributor/weighing-valve output pressure, the cylinder air mass, the NO and NC
+valve positions (eq 10); per distributor the auxiliary reservoir air mass; the MBP
+pressure.
+
+Integrator, fixed step h (scenario `run.time_step_s`):
+- wheelsets: semi-implicit (linearised backward) Euler on omega, with the analytic
+  slope of the Polach force on its stable branch, because the creep dynamics are
+  stiff (time constant of a few ms at speed, far less near standstill). The block
+  brake is a friction torque: it can stop a wheel, never turn it backwards.
+- creep is regularised: s = (v - omega R) / max(v, v_reg), v_reg from the parameters.
+- valve lags, MBP and distributor responses: exact exponential updates.
+- air masses: explicit Euler with flows clipped so a step never carries a volume
+  past the pressure it flows toward; every kilogram leaving one place arrives in
+  another or is counted as vented, so air mass is conserved to rounding.
+- vehicle: explicit Euler (its time constant is seconds), trapezoidal distance.
+At standstill the last step is cut at the zero crossing of v.
+
+In `ideal` mode there are no valves and no wheel dynamics: each wheelset's force
+is min(brake demand, peak adhesion at the current speed), the physical limit.
+"""
+
+from __future__ import annotations
+
+import math
+
+from plant_sim import pneumatics as pn
+from plant_sim.adhesion import PeakTable, contact_patch, peak_table
+from plant_sim.encoder import EncoderBank
+from plant_sim.params import BOGIE_OF_WHEELSET, G_MPS2, N_BOGIES, N_WHEELSETS, WagonParams
+from plant_sim.scenario import Scenario
+
+_TWO_OVER_PI = 2.0 / math.pi
+BAR = pn.BAR
+
+
+class Plant:
+    """One braking run of the wagon. Call `step()` until `done`."""
+
+    def __init__(self, params: WagonParams, scenario: Scenario, ideal: bool = False) -> None:
+        self.params = params
+        self.scenario = scenario
+        self.ideal = ideal
+        run = scenario.run
+        self.h = run.time_step_s
+        self.n = 0
+        self.t = 0.0
+        self.n_brake = int(round(scenario.brake.start_s / self.h))
+        self.n_sample = int(round(scenario.encoders.sample_period_s / self.h))
+        self.n_max = int(round(run.max_time_s / self.h))
+        air = params.air
+        self.temp_k = air.temperature_k
+        self.p_atm = air.atmosphere_bar_a * BAR
+        self.rt = pn.R_AIR * air.temperature_k
+
+        # Vehicle
+        self.mass = params.wagon.mass_kg
+        self.v = scenario.initial_speed_mps
+        self.x = 0.0
+        self.x_brake = 0.0
+        self.stopped = False
+        self.t_stop = math.nan
+        self.accel = 0.0
+
+        # Wheelsets: true radius per wheelset comes from the scenario's encoders
+        # block (wheels differ in diameter in service); the wagon's radius is nominal.
+        self.radius = list(scenario.encoders.wheel_radius_m)
+        self.inertia = params.wagon.wheelset_inertia_kgm2
+        self.omega = [self.v / r for r in self.radius]
+        self.theta = [0.0] * N_WHEELSETS
+        self.i_tot = [params.i_tot_m3(j) for j in range(N_WHEELSETS)]
+        self.force = [0.0] * N_WHEELSETS  # braking force of each wheelset on the rail [N]
+        self.creep = [0.0] * N_WHEELSETS
+        self.newton_iterations = 0  # wheelset solver effort, for the benchmark
+        self.offset_m = params.wagon.wheelset_offset_m
+        wheel_load = self.mass * G_MPS2 / (2 * N_WHEELSETS)
+        self.patch = contact_patch(params.contact, wheel_load)
+        self.v_reg = params.contact.creep_regularisation_speed_mps
+        self.stretches = scenario.adhesion.stretches()
+        self.polach = {c: params.polach(c) for c in ("dry", "degraded")}
+        self.peaks: dict[str, PeakTable] = {}
+        if ideal:
+            self.peaks = {c: peak_table(p, self.patch) for c, p in self.polach.items()}
+
+        # Brake pipe and distributors
+        bp = params.brake_pipe
+        self.mbp_g = bp.running_bar_g * BAR
+        regime = (
+            params.distributor.regime_p
+            if scenario.brake.regime == "P"
+            else params.distributor.regime_g
+        )
+        self.tau_fill = pn.fill_time_constant_s(regime.fill_time_s)
+        self.tau_release = pn.release_time_constant_s(regime.release_time_s)
+        dist = params.distributor
+        self.wv_limit_g = [
+            pn.weighing_valve_limit_bar_g(m, dist.weighing_full_mass_kg, dist.cylinder_max_bar_g)
+            * BAR
+            for m in params.wagon.bogie_mass_kg
+        ]
+        self.p_wv_g = [0.0] * N_BOGIES  # distributor + weighing valve output, gauge
+
+        # Air volumes
+        self.v_cyl = [params.bogie_cylinder_volume_m3(b) for b in range(N_BOGIES)]
+        self.v_aux = [v * 1e-3 for v in air.aux_reservoir_volume_l]
+        self.dist_of = air.distributor_of_bogie
+        self.m_cyl = [self.p_atm * v / self.rt for v in self.v_cyl]
+        p_aux0 = air.aux_reservoir_initial_bar_g * BAR + self.p_atm
+        self.m_aux = [p_aux0 * v / self.rt for v in self.v_aux]
+        self.air_drawn_kg = 0.0  # taken from the auxiliary reservoirs
+        self.vented_wsp_kg = 0.0  # vented by the WSP NC valves
+        self.vented_dist_kg = 0.0  # vented by the distributors (brake release)
+        self.recharged_kg = 0.0  # taken from the MBP into the reservoirs
+
+        # WSP valves: commanded (w, eq 10) and actual (delta) positions
+        self.w_no = [0] * N_BOGIES
+        self.w_nc = [0] * N_BOGIES
+        self.d_no = [0.0] * N_BOGIES
+        self.d_nc = [0.0] * N_BOGIES
+        self.valve_cycles = [0] * N_BOGIES  # fill -> not-fill transitions commanded
+        vno, vnc = params.wsp_valve.no, params.wsp_valve.nc
+        self.k_no = 1.0 - math.exp(-self.h / vno.time_constant_s)
+        self.k_nc = 1.0 - math.exp(-self.h / vnc.time_constant_s)
+        self.iso = run.flow_model == "iso6358"
+        self._valves = (vno, vnc)
+        tau_apply = (
+            bp.emergency_time_constant_s
+            if scenario.brake.command == "emergency"
+            else bp.service_time_constant_s
+        )
+        self._k_mbp_apply = 1.0 - math.exp(-self.h / tau_apply)
+        self._k_mbp_release = 1.0 - math.exp(-self.h / bp.release_time_constant_s)
+        self._k_fill = 1.0 - math.exp(-self.h / self.tau_fill)
+        self._k_rel = 1.0 - math.exp(-self.h / self.tau_release)
+        self._cyl_max_bar = dist.cylinder_max_bar_g
+
+        enc = scenario.encoders
+        self.encoders = EncoderBank(
+            enc.pulses_per_rev, enc.count_offset, enc.clock_offset_us, enc.clock_drift_ppm
+        )
+
+    # ---- inputs -------------------------------------------------------------
+    def set_valves(self, no_cmd: list[int], nc_cmd: list[int]) -> None:
+        """Apply a valve command now (1 = solenoid energised), per bogie."""
+        for b in range(N_BOGIES):
+            no, nc = 1 if no_cmd[b] else 0, 1 if nc_cmd[b] else 0
+            if (self.w_no[b], self.w_nc[b]) == (0, 0) and (no, nc) != (0, 0):
+                self.valve_cycles[b] += 1
+            self.w_no[b] = no
+            self.w_nc[b] = nc
+
+    # ---- outputs ------------------------------------------------------------
+    @property
+    def done(self) -> bool:
+        return self.stopped or self.n >= self.n_max
+
+    def p_cyl_g(self, b: int) -> float:
+        return self.m_cyl[b] * self.rt / self.v_cyl[b] - self.p_atm
+
+    def p_aux_g(self, d: int) -> float:
+        return self.m_aux[d] * self.rt / self.v_aux[d] - self.p_atm
+
+    @property
+    def air_consumed_nl(self) -> float:
+        """Free air drawn from the auxiliary reservoirs, normal litres (ISO 8778 ANR)."""
+        return self.air_drawn_kg / pn.RHO_ANR * 1e3
+
+    @property
+    def distance_since_brake(self) -> float:
+        return self.x - self.x_brake
+
+    def total_air_kg(self) -> float:
+        return sum(self.m_cyl) + sum(self.m_aux)
+
+    # ---- models ---------------------------------------------------------------
+    def mbp_target_g(self) -> float:
+        bp = self.params.brake_pipe
+        cmd = self.scenario.brake
+        if self.n < self.n_brake or cmd.command == "none":
+            return bp.running_bar_g * BAR
+        if cmd.command == "emergency":
+            return bp.emergency_bar_g * BAR
+        if cmd.command == "full_service":
+            return bp.full_service_bar_g * BAR
+        # profile, in time since the brake command
+        tb = self.t - cmd.start_s
+        pts = cmd.profile
+        if tb <= pts[0][0]:
+            return pts[0][1] * BAR
+        for (t0, p0), (t1, p1) in zip(pts, pts[1:], strict=False):
+            if tb <= t1:
+                return (p0 + (p1 - p0) * (tb - t0) / (t1 - t0)) * BAR
+        return pts[-1][1] * BAR
+
+    def condition_at(self, j: int) -> str:
+        """Rail condition under wheelset j now (its track position x - offset)."""
+        if len(self.stretches) == 1:
+            return self.stretches[0].condition
+        pos = self.x - self.offset_m[j]
+        cond = self.stretches[0].condition
+        for s in self.stretches:
+            if pos >= s.from_m:
+                cond = s.condition
+        return cond
+
+    def _valve_flow(self, which: int, p_up: float, p_down: float) -> float:
+        """Mass flow [kg/s] through the fully open NO (0) or NC (1) valve, p_up > p_down."""
+        v = self._valves[which]
+        if self.iso:
+            return pn.iso6358_mass_flow(
+                v.sonic_conductance_dm3_s_bar, v.critical_pressure_ratio, p_up, p_down, self.temp_k
+            )
+        return pn.orifice_mass_flow(
+            v.discharge_coefficient, v.orifice_area_mm2 * 1e-6, p_up, p_down, self.temp_k,
+            self.p_atm / self.rt,
+        )
+
+    def _step_pneumatics(self) -> None:
+        h = self.h
+        bp = self.params.brake_pipe
+        # MBP: first-order toward its commanded pressure
+        target = self.mbp_target_g()
+        if target != self.mbp_g:
+            if target < self.mbp_g:
+                k = self._k_mbp_apply
+            else:
+                k = self._k_mbp_release
+            self.mbp_g += (target - self.mbp_g) * k
+        p_dist = pn.distributor_target_bar_g(
+            self.mbp_g / BAR, bp.running_bar_g, bp.full_service_bar_g, self._cyl_max_bar
+        ) * BAR
+        k_fill = self._k_fill
+        k_rel = self._k_rel
+        rt = self.rt
+        p_atm = self.p_atm
+        for b in range(N_BOGIES):
+            d = self.dist_of[b]
+            # Distributor + weighing valve output, never above its reservoir
+            tgt = min(p_dist, self.wv_limit_g[b])
+            p = self.p_wv_g[b]
+            p += (tgt - p) * (k_fill if tgt > p else k_rel)
+            p_aux_g = self.m_aux[d] * rt / self.v_aux[d] - p_atm
+            if p > p_aux_g:
+                p = max(0.0, p_aux_g)
+            self.p_wv_g[b] = p
+            # WSP valves: first-order lag on the solenoid command (eq 10)
+            self.d_no[b] += (self.w_no[b] - self.d_no[b]) * self.k_no
+            self.d_nc[b] += (self.w_nc[b] - self.d_nc[b]) * self.k_nc
+            open_no = 1.0 - self.d_no[b]  # NO: normally open, closes when energised
+            open_nc = self.d_nc[b]  # NC: normally closed, opens when energised
+            cap = self.v_cyl[b] / rt  # kg per Pa
+            p_cyl = self.m_cyl[b] * rt / self.v_cyl[b]
+            p_src = p + p_atm
+            dm = 0.0
+            if open_no > 1e-9:
+                if p_src > p_cyl:
+                    flow = open_no * self._valve_flow(0, p_src, p_cyl) * h
+                    flow = min(flow, cap * (p_src - p_cyl), self.m_aux[d])
+                    self.m_aux[d] -= flow
+                    self.air_drawn_kg += flow
+                    dm += flow
+                elif p_cyl > p_src:
+                    flow = open_no * self._valve_flow(0, p_cyl, p_src) * h
+                    flow = min(flow, cap * (p_cyl - p_src))
+                    self.vented_dist_kg += flow
+                    dm -= flow
+            if open_nc > 1e-9 and p_cyl > p_atm:
+                flow = open_nc * self._valve_flow(1, p_cyl, p_atm) * h
+                flow = min(flow, cap * (p_cyl - p_atm) + max(0.0, dm))
+                self.vented_wsp_kg += flow
+                dm -= flow
+            self.m_cyl[b] += dm
+        # Reservoir recharge from the MBP through a check valve (only when MBP is higher)
+        p_mbp = self.mbp_g + p_atm
+        for d in range(len(self.m_aux)):
+            p_aux = self.m_aux[d] * rt / self.v_aux[d]
+            if p_mbp > p_aux:
+                flow = pn.iso6358_mass_flow(
+                    self.params.air.recharge_conductance_dm3_s_bar, 0.5, p_mbp, p_aux, self.temp_k
+                ) * h
+                flow = min(flow, self.v_aux[d] / rt * (p_mbp - p_aux))
+                self.m_aux[d] += flow
+                self.recharged_kg += flow
+
+    def _wheel_forces_ideal(self) -> float:
+        """Ideal: every wheelset at min(demand, peak adhesion). Returns total force."""
+        total = 0.0
+        v = self.v
+        for j in range(N_WHEELSETS):
+            b = BOGIE_OF_WHEELSET[j]
+            r = self.radius[j]
+            demand = self.i_tot[j] * max(0.0, self.p_cyl_g(b)) / r
+            f_peak, s_peak = self.peaks[self.condition_at(j)].at(v)
+            f_peak *= 2.0  # two wheels
+            f = min(demand, f_peak)
+            s = s_peak * f / f_peak if f_peak > 0 else 0.0  # rising branch, linearised
+            self.force[j] = f
+            self.creep[j] = s
+            self.omega[j] = v * (1.0 - s) / r
+            total += f
+        return total
+
+    def _step_wheelsets(self) -> float:
+        """Backward-Euler update of the six wheelsets. Returns the total braking force
+        at the end of the step (applied to the vehicle).
+
+        Each wheelset solves r(w') = w' - w - h (F(s(w')) R - T_b) / J = 0, a scalar
+        root found by Newton's method inside a bracket (bisection when a Newton step
+        leaves it). r is increasing in w' for Table 1's sets (the falling branch of
+        the creep curve is shallow), so the root is unique. If r(0) >= 0 the block
+        brake holds the wheel: w' = 0.
+        """
+        h = self.h
+        v = self.v
+        vd = v if v > self.v_reg else self.v_reg
+        k_patch = self.patch.stiffness_n
+        n_w = self.patch.wheel_load_n
+        inertia = self.inertia
+        c2 = 4.0 / math.pi * n_w  # two wheels: 2 * (2/pi) * N
+        total = 0.0
+        for j in range(N_WHEELSETS):
+            p = self.polach[self.condition_at(j)]
+            mu0, pa, pb, ka, ks = p.mu0, p.a, p.b_s_per_m, p.k_a, p.k_s
+            r = self.radius[j]
+            w = self.omega[j]
+            b = BOGIE_OF_WHEELSET[j]
+            t_b = self.i_tot[j] * max(0.0, self.m_cyl[b] * self.rt / self.v_cyl[b] - self.p_atm)
+            hj = h / inertia
+            lo, hi = 0.0, w + hj * 2.7 * n_w * 2.0 * mu0 * r + 1e-9
+            # predictor: explicit step with the previous force, kept inside the bracket
+            x = w + hj * (self.force[j] * r - t_b)
+            if not lo < x < hi:
+                x = w
+            f = 0.0
+            s = 0.0
+            for _ in range(40):
+                self.newton_iterations += 1
+                s = (v - x * r) / vd
+                sa = s if s >= 0.0 else -s
+                e = math.exp(-pb * sa * v)
+                mu = mu0 * ((1.0 - pa) * e + pa)
+                dmu = -mu0 * (1.0 - pa) * pb * v * e
+                inv = k_patch / (n_w * mu)
+                eps = inv * sa
+                ka_eps = ka * eps
+                ks_eps = ks * eps
+                den = 1.0 + ka_eps * ka_eps
+                g = ka_eps / den + math.atan(ks_eps)
+                f = c2 * mu * g
+                if s < 0.0:
+                    f = -f
+                res = x - w - hj * (f * r - t_b)
+                if res > 0.0:
+                    hi = x
+                else:
+                    lo = x
+                if -1e-8 < res < 1e-8:
+                    break
+                dg = ka * (1.0 - ka_eps * ka_eps) / (den * den) + ks / (1.0 + ks_eps * ks_eps)
+                df = c2 * (dmu * g + mu * dg * inv * (1.0 - sa * dmu / mu))  # dF/ds
+                slope = 1.0 + hj * df * r * r / vd  # dr/dw'
+                x_new = x - res / slope if slope > 0.0 else 0.5 * (lo + hi)
+                if not lo < x_new < hi:
+                    x_new = 0.5 * (lo + hi)
+                if hi - lo < 1e-12:
+                    break
+                x = x_new
+            if x <= 0.0 or lo == 0.0 and hi - lo < 1e-12:
+                x = 0.0
+                s = (v - 0.0) / vd
+            self.omega[j] = x
+            self.force[j] = f
+            self.creep[j] = s
+            total += f
+        return total
+
+    def step(self) -> None:
+        """Advance one time step h."""
+        if self.done:
+            return
+        h = self.h
+        if self.n == self.n_brake:
+            self.x_brake = self.x
+        self._step_pneumatics()
+        omega0 = list(self.omega) if not self.ideal else None
+        if self.ideal:
+            total = self._wheel_forces_ideal()
+            omega0 = list(self.omega)
+        else:
+            total = self._step_wheelsets()
+        v = self.v
+        res = self.params.resistance
+        decel = (total + self.mass * (res.a_mps2 + res.c_per_m * v * v)) / self.mass
+        self.accel = -decel
+        v_new = v - h * decel
+        t0 = self.t
+        if v_new <= 0.0:
+            dt = v / decel if decel > 0 else h
+            self.x += 0.5 * v * dt
+            self.t_stop = t0 + dt
+            self.v = 0.0
+            self.stopped = True
+            v_new = 0.0
+        else:
+            self.x += 0.5 * (v + v_new) * h
+            self.v = v_new
+        if self.ideal:
+            for j in range(N_WHEELSETS):
+                self.omega[j] = self.v * (1.0 - self.creep[j]) / self.radius[j]
+        enc = self.encoders
+        for j in range(N_WHEELSETS):
+            w0 = omega0[j]
+            w1 = self.omega[j]
+            th0 = self.theta[j]
+            th1 = th0 + 0.5 * (w0 + w1) * h
+            self.theta[j] = th1
+            enc.advance(j, th0, th1, w0, w1, t0, h)
+        self.n += 1
+        self.t = self.n * h
+        if self.n % self.n_sample == 0:
+            enc.latch(self.t)
