@@ -9,8 +9,10 @@ readings (firmware.wheel_speed), v_est by eq (15)-(17) (firmware.estimator), cre
 eq (14), Table 2 threshold and the bogie valve pairs (firmware.slide_logic).  It uses
 integers only (formats in firmware.fixed), builds no object, does no I/O, reads no
 clock and never raises: abnormal inputs become bits in ``out.faults``
-(firmware.faults).  Before the first speed estimate (first tick after reset) it reports
-NOT_READY and commands FILL on every bogie.
+(firmware.faults).  Until the first speed estimate it reports NOT_READY and commands
+FILL on every bogie: on the first tick after reset there is no speed at all, and with
+rolling wheels the first measured speed comes on the third tick (firmware.wheel_speed
+explains why the first interval after a seed is not trusted).
 
 What it cannot do: it knows time only from the encoder clocks and its own tick count
 (dt of eq 16 is the nominal period, whatever the real spacing of the calls); it does
@@ -84,6 +86,7 @@ def reset(state: CoreState) -> None:
         st.prev_count[j] = 0
         st.prev_sample[j] = 0
         st.since_edge[j] = 0
+        st.since_known[j] = 0
         st.speed[j] = 0
     st.v_est = 0
     st.v_est_ready = 0

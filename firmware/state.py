@@ -85,12 +85,15 @@ class CoreState:
       debug           bool   check intermediates against their C widths
     Dynamic (zeroed by ``reset``), per wheelset j:
       seeded[j]       uint8  a previous reading is stored
-      ready[j]        uint8  speed[j] holds a measured speed
+      ready[j]        uint8  speed[j] holds a speed (or an upper bound of it) usable
+                             for creep
       fresh[j]        uint8  speed[j] was measured on this tick (enters v_est)
       age[j]          uint8  ticks since the last usable reading (saturating)
       prev_count[j]   uint16 12-bit count of the last usable reading
       prev_sample[j]  uint32 20-bit sample time of the last usable reading
       since_edge[j]   int32  us from the latest edge to prev_sample (saturating)
+      since_known[j]  uint8  since_edge is exact (an edge was seen after the seed);
+                             before that it is only a lower bound
       speed[j]        int32  Q16.16 m/s
     and: v_est (int32 Q16.16), v_est_ready (uint8), tick (uint16),
     width_violations (uint32, saturating; debug mode).
@@ -113,6 +116,7 @@ class CoreState:
         "prev_count",
         "prev_sample",
         "since_edge",
+        "since_known",
         "speed",
         "v_est",
         "v_est_ready",
@@ -137,6 +141,7 @@ class CoreState:
         self.prev_count: list[int] = [0] * N_WHEELSETS
         self.prev_sample: list[int] = [0] * N_WHEELSETS
         self.since_edge: list[int] = [0] * N_WHEELSETS
+        self.since_known: list[int] = [0] * N_WHEELSETS
         self.speed: list[int] = [0] * N_WHEELSETS
         self.v_est: int = 0
         self.v_est_ready: int = 0

@@ -12,15 +12,23 @@ Per wheelset j and tick, with dc = new pulses since the last usable reading:
   one pulse pitch since its latest edge: speed <= pitch / since_edge.  The speed is
   min(previous speed, that bound): it falls toward zero as 1/t, it is never held.
 
-Not-ready: the first usable reading after reset (or after a gap of more than
-``max_gap_ticks`` unusable ticks) only seeds the counters; the wheelset has a speed
-from the next usable reading on.
+Seeding.  The first usable reading after reset (or after a gap of more than
+``max_gap_ticks`` unusable ticks) only stores the counters.  Its ``sample - edge``
+(modulo 2**20) is the true time since the latest edge only if that edge is less than
+1.05 s old, which one reading cannot tell; so it is kept as a lower bound
+(``since_known = 0``):
+- while no new edge arrives, pitch / since_edge is still a true upper bound of the
+  speed: the wheelset is ``ready`` (its creep, a lower bound, may ask for release) but
+  not ``fresh`` (a bound that may be too high must not raise v_est);
+- the first reading with new edges makes ``since_edge`` exact but its interval is not
+  known either: no speed that tick.  From the next usable reading on, speeds are
+  measured.  A rolling wheelset therefore has its first speed on the third tick after
+  reset (ticks 0 and 1 are NOT_READY), one tick later than a naive edge-to-edge count
+  that would trust the seed and could read a phantom speed after a standstill.
 
 What it cannot do: it cannot tell direction (the encoder has none), cannot see more
-than 4095 pulses between two usable readings, and cannot know how long the wheel stood
-before the seeding reading: the seed takes ``sample - edge`` modulo 2**20, so a wheel
-last turned more than 1.05 s before its seed reads a too-short interval (a too-high
-speed bound) until it produces edges again.  Tooth-spacing errors are not corrected.
+than 4095 pulses between two usable readings, and does not correct tooth-spacing errors
+or clock drift between encoders (ppm-level speed error).
 """
 
 from __future__ import annotations
@@ -99,7 +107,8 @@ def update_wheel(st: CoreState, j: int, count: int, edge: int, sample: int, vali
         st.speed[j] = 0
         st.prev_count[j] = count
         st.prev_sample[j] = sample
-        st.since_edge[j] = delta_clock(sample, edge)
+        st.since_edge[j] = delta_clock(sample, edge)  # a lower bound, see module doc
+        st.since_known[j] = 0
         return faults
 
     dc = delta_count(count, st.prev_count[j])  # pulses, 0..4095
@@ -107,6 +116,8 @@ def update_wheel(st: CoreState, j: int, count: int, edge: int, sample: int, vali
     since_prev = st.since_edge[j]  # int32 us, previous latest edge -> previous sample
     k = st.k_pulse[j]  # int64
     faults = 0
+    ready = 1
+    fresh = 1
     if dc == 0:
         since = sat32(since_prev + ds)  # int64 sum -> int32 saturating
         if since < 1:
@@ -115,7 +126,9 @@ def update_wheel(st: CoreState, j: int, count: int, edge: int, sample: int, vali
         if bound > I32_MAX:
             bound = I32_MAX
         v = bound
-        if st.ready[j] != 0 and st.speed[j] < bound:
+        if st.since_known[j] == 0:
+            fresh = 0  # an upper bound that may be too high: creep only, not v_est
+        elif st.ready[j] != 0 and st.speed[j] < bound:
             v = st.speed[j]
         prod = k
         dt = since
@@ -128,10 +141,16 @@ def update_wheel(st: CoreState, j: int, count: int, edge: int, sample: int, vali
         if dt < 1:
             dt = 1
         prod = dc * k  # int64: < 4096 * 4.2e11
-        v = prod // dt  # both >= 0: C truncation
-        if v > I32_MAX:
-            v = I32_MAX
-            faults = SATURATED
+        if st.since_known[j] == 0:
+            v = 0  # the interval started at an edge of unknown age: no speed yet
+            ready = 0
+            fresh = 0
+            st.since_known[j] = 1
+        else:
+            v = prod // dt  # both >= 0: C truncation
+            if v > I32_MAX:
+                v = I32_MAX
+                faults = SATURATED
         since = ds - de  # us, latest edge -> this sample, 0..2**20-1
 
     if st.debug:
@@ -143,6 +162,6 @@ def update_wheel(st: CoreState, j: int, count: int, edge: int, sample: int, vali
     st.prev_count[j] = count
     st.prev_sample[j] = sample
     st.age[j] = 0
-    st.ready[j] = 1
-    st.fresh[j] = 1
+    st.ready[j] = ready
+    st.fresh[j] = fresh
     return faults

@@ -574,6 +574,21 @@ def _session_members(sid: int) -> list[int]:
     return pids
 
 
+def _stop(proc: subprocess.Popen[bytes]) -> None:
+    """Stop UML and every helper process it forked (they share its session)."""
+    if proc.poll() is None:
+        # SIGTERM makes UML kill and reap its helpers and exit at once.
+        with contextlib.suppress(ProcessLookupError):
+            proc.terminate()
+        try:
+            proc.wait(timeout=2)
+        except subprocess.TimeoutExpired:
+            pass
+    _kill_session(proc.pid)
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        proc.wait(timeout=5)
+
+
 def _kill_session(sid: int) -> None:
     with contextlib.suppress(ProcessLookupError, PermissionError):
         os.killpg(sid, signal.SIGKILL)
@@ -673,30 +688,28 @@ def run_guest(
     host_env["TMPDIR"] = str(work)  # UML's memory file goes here (and is unlinked)
     t0 = time.monotonic()
     timed_out = False
-    console_log = work / "console.log"
+    log = open(work / "console.log", "wb")  # closed in finally
     proc: subprocess.Popen[bytes] | None = None
     reader: _Console | None = None
     try:
-        with open(console_log, "wb") as log:
-            proc = subprocess.Popen(
-                cmdline,
-                stdin=subprocess.DEVNULL,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT,
-                cwd=str(work),
-                env=host_env,
-                start_new_session=True,
-            )
-            assert proc.stdout is not None
-            reader = _Console(proc.stdout, log, marker, None if log_abs else out)
-            reader.start()
-            try:
-                proc.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                timed_out = True
-            _kill_session(proc.pid)
-            proc.wait()
-            reader.join(timeout=5)
+        proc = subprocess.Popen(
+            cmdline,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            cwd=str(work),
+            env=host_env,
+            start_new_session=True,
+        )
+        assert proc.stdout is not None
+        reader = _Console(proc.stdout, log, marker, None if log_abs else out)
+        reader.start()
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            timed_out = True
+        _stop(proc)
+        reader.join(timeout=5)
         total = time.monotonic() - t0
         tail = list(reader.tail)
         boot_s = reader.started_at - t0 if reader.started_at is not None else None
@@ -719,15 +732,14 @@ def run_guest(
             return GuestResult(RC_GUEST_FAILED, umid, boot_s, total, tail)
         return GuestResult(rc, umid, boot_s, total, tail)
     finally:
-        if proc is not None and proc.returncode is None:
-            # KeyboardInterrupt or another exception while waiting.
-            _kill_session(proc.pid)
-            with contextlib.suppress(Exception):
-                proc.wait(timeout=5)
+        # Also reached on KeyboardInterrupt or any other exception while waiting.
         if proc is not None:
-            _kill_session(proc.pid)
+            _stop(proc)
+        if reader is not None:
+            reader.join(timeout=5)
         if proc is not None and proc.stdout is not None:
             proc.stdout.close()
+        log.close()
         shutil.rmtree(work, ignore_errors=True)
 
 

@@ -1,0 +1,241 @@
+"""Test-only references: the controller logic in floats, and a synthetic encoder.
+
+``FloatCore`` is the paper's controller (sec. 3, eq 14-17, Table 2) written again from
+the paper and docs/seams.md in plain float arithmetic, with the same reading-handling
+rules as firmware.wheel_speed (seeding, lower-bound time since edge, gap re-seeding)
+done on the same raw integers.  It shares no code with firmware; the tests compare the
+two tick by tick.
+
+``EncoderSim`` turns a wheel speed profile into readings like a real encoder: pulse
+edges where the rolled distance crosses multiples of the pitch, a 12-bit wrapping
+count with an offset, a 20-bit microsecond clock with an offset, the latest edge time
+being that of the last edge at or before the sample (power-up time before any edge).
+It cannot model tooth-spacing errors, clock drift or missing pulses.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass, field
+
+COUNT_MASK = 0xFFF
+CLOCK_MOD = 1 << 20
+CLOCK_MASK = CLOCK_MOD - 1
+BOGIE_OFF, BOGIE_FILL, BOGIE_HOLD, BOGIE_RELEASE = 0, 1, 2, 3
+
+
+class EncoderSim:
+    """One wheelset's encoder.  Speed is piecewise linear between ``drive_to`` knots."""
+
+    def __init__(
+        self,
+        radius_m: float,
+        ppr: int,
+        clock_offset_us: int = 0,
+        count_offset: int = 0,
+        phase: float = 0.0,
+        v0: float = 0.0,
+    ) -> None:
+        self.pitch = 2.0 * math.pi * radius_m / ppr
+        self.clock_offset_us = clock_offset_us
+        self.count_offset = count_offset
+        self.phase = phase * self.pitch  # distance already rolled into the first pitch
+        self.t = [0.0]
+        self.s = [0.0]
+        self.v = [v0]
+
+    def drive_to(self, t: float, v: float) -> None:
+        """Speed goes linearly from the last knot's speed to v (>= 0) at time t."""
+        assert t > self.t[-1] and v >= 0.0
+        h = t - self.t[-1]
+        self.s.append(self.s[-1] + 0.5 * (self.v[-1] + v) * h)
+        self.t.append(t)
+        self.v.append(v)
+
+    def distance_at(self, t: float) -> float:
+        i = bisect.bisect_right(self.t, t) - 1
+        if i >= len(self.t) - 1:
+            return self.s[-1]
+        tau = t - self.t[i]
+        a = (self.v[i + 1] - self.v[i]) / (self.t[i + 1] - self.t[i])
+        return self.s[i] + self.v[i] * tau + 0.5 * a * tau * tau
+
+    def time_of_distance(self, d: float) -> float:
+        """Earliest time at which the rolled distance reaches d (d <= distance so far)."""
+        i = bisect.bisect_left(self.s, d)
+        if i == 0:
+            return 0.0
+        i -= 1  # segment [i, i+1] holds the crossing
+        if i >= len(self.t) - 1:
+            return self.t[-1]
+        h = self.t[i + 1] - self.t[i]
+        a = (self.v[i + 1] - self.v[i]) / h
+        rem = d - self.s[i]
+        v0 = self.v[i]
+        disc = v0 * v0 + 2.0 * a * rem
+        den = v0 + math.sqrt(disc if disc > 0.0 else 0.0)
+        if den <= 0.0:
+            return self.t[i + 1]
+        return self.t[i] + min(h, max(0.0, 2.0 * rem / den))
+
+    def clock(self, t: float) -> int:
+        return (int(math.floor(t * 1e6)) + self.clock_offset_us) & CLOCK_MASK
+
+    def read(self, t_sample: float) -> tuple[int, int, int]:
+        """(pulse_count, edge_time_us, sample_time_us) latched at t_sample."""
+        n = int(math.floor((self.distance_at(t_sample) + self.phase) / self.pitch))
+        if n <= 0:
+            t_edge = 0.0  # power-up time
+        else:
+            t_edge = min(t_sample, self.time_of_distance(n * self.pitch - self.phase))
+        return (
+            (n + self.count_offset) & COUNT_MASK,
+            self.clock(t_edge),
+            self.clock(t_sample),
+        )
+
+
+@dataclass
+class FloatOut:
+    v_est: float = 0.0
+    v_ready: bool = False
+    speed: list[float] = field(default_factory=lambda: [0.0] * 6)
+    ready: list[bool] = field(default_factory=lambda: [False] * 6)
+    fresh: list[bool] = field(default_factory=lambda: [False] * 6)
+    creep: list[float] = field(default_factory=lambda: [0.0] * 6)
+    threshold: float = 0.0
+    modes: list[int] = field(default_factory=lambda: [BOGIE_FILL] * 3)
+    # v_max - (v_prev + a_min dt) when eq 16 compared both, else +inf (v_est = v_max).
+    branch_margin: float = math.inf
+
+
+class FloatCore:
+    """The controller logic in float arithmetic (reference for tests only)."""
+
+    def __init__(
+        self,
+        radii: tuple[float, ...],
+        ppr: int,
+        tick_s: float = 0.1,
+        a_min: float = -1.5,
+        cutoff_kmh: float = 3.0,
+        bands_kmh: tuple[float, ...] = (0.0, 12.0, 30.0, 70.0),
+        thr_pct: tuple[float, ...] = (3.5, 1.8, 1.2, 1.0),
+    ) -> None:
+        self.pitch = [2.0 * math.pi * r / ppr for r in radii]
+        self.tick_s = tick_s
+        tick_us = round(tick_s * 1e6)
+        self.max_gap = (CLOCK_MOD - 2 * tick_us) // tick_us
+        self.a_min = a_min
+        self.cutoff = cutoff_kmh / 3.6
+        self.bands = [b / 3.6 for b in bands_kmh]
+        self.thr = [p / 100.0 for p in thr_pct]
+        self.reset()
+
+    def reset(self) -> None:
+        self.seeded = [False] * 6
+        self.known = [False] * 6
+        self.ready = [False] * 6
+        self.age = [0] * 6
+        self.prev_count = [0] * 6
+        self.prev_sample = [0] * 6
+        self.since = [0] * 6  # integer us, as the encoder clock counts
+        self.speed = [0.0] * 6
+        self.v_est = 0.0
+        self.v_ready = False
+
+    def _drop(self, j: int) -> None:
+        self.age[j] = min(255, self.age[j] + 1)
+        if self.age[j] > self.max_gap:
+            self.seeded[j] = self.ready[j] = False
+            self.speed[j] = 0.0
+
+    def _wheel(self, j: int, count: int, edge: int, sample: int, valid: int) -> bool:
+        """Update wheelset j; True if it was measured this tick (enters v_est)."""
+        if valid != 1:
+            self._drop(j)
+            return False
+        if not self.seeded[j]:
+            self.seeded[j], self.known[j], self.ready[j] = True, False, False
+            self.age[j] = 0
+            self.speed[j] = 0.0
+            self.prev_count[j], self.prev_sample[j] = count, sample
+            self.since[j] = (sample - edge) % CLOCK_MOD
+            return False
+        dc = (count - self.prev_count[j]) % 4096
+        ds = (sample - self.prev_sample[j]) % CLOCK_MOD
+        fresh = True
+        if dc == 0:
+            since = max(1, min(2**31 - 1, self.since[j] + ds))
+            bound = self.pitch[j] / (since * 1e-6)
+            if not self.known[j]:
+                v = bound
+                fresh = False
+            elif self.ready[j]:
+                v = min(self.speed[j], bound)
+            else:
+                v = bound
+            self.ready[j] = True
+        else:
+            de = (edge - self.prev_sample[j]) % CLOCK_MOD
+            if de > ds:
+                self._drop(j)
+                return False
+            dt = max(1, self.since[j] + de)
+            if not self.known[j]:
+                v, fresh, self.ready[j], self.known[j] = 0.0, False, False, True
+            else:
+                v = dc * self.pitch[j] / (dt * 1e-6)
+                self.ready[j] = True
+            since = ds - de
+        self.speed[j] = v
+        self.since[j] = since
+        self.prev_count[j], self.prev_sample[j] = count, sample
+        self.age[j] = 0
+        return fresh
+
+    def step(
+        self, counts: list[int], edges: list[int], samples: list[int], valids: list[int]
+    ) -> FloatOut:
+        out = FloatOut()
+        measured = [
+            self._wheel(j, counts[j], edges[j], samples[j], valids[j]) for j in range(6)
+        ]
+        fresh_speeds = [self.speed[j] for j in range(6) if measured[j]]
+        if fresh_speeds:
+            v_max = max(fresh_speeds)  # eq (15)
+            if not self.v_ready:
+                self.v_est = v_max
+            else:
+                limited = self.v_est + self.a_min * self.tick_s
+                out.branch_margin = v_max - limited
+                a_est = (v_max - self.v_est) / self.tick_s  # eq (17) with the candidate
+                self.v_est = v_max if a_est > self.a_min else max(0.0, limited)  # eq (16)
+            self.v_ready = True
+        elif self.v_ready:
+            self.v_est = max(0.0, self.v_est + self.a_min * self.tick_s)
+            out.branch_margin = -math.inf
+        ve = self.v_est if self.v_ready else 0.0
+        out.v_est, out.v_ready = ve, self.v_ready
+        out.speed = list(self.speed)
+        out.ready = list(self.ready)
+        out.fresh = measured
+        out.creep = [
+            ((ve - self.speed[j]) / ve if ve > 0.0 else 0.0) if self.ready[j] else 0.0
+            for j in range(6)
+        ]
+        band = max(i for i in range(len(self.bands)) if i == 0 or ve >= self.bands[i])
+        out.threshold = self.thr[band]
+        for b in range(3):
+            if not self.v_ready:
+                out.modes[b] = BOGIE_FILL
+            elif ve < self.cutoff:
+                out.modes[b] = BOGIE_OFF
+            elif any(
+                self.ready[j] and out.creep[j] > out.threshold for j in (2 * b, 2 * b + 1)
+            ):
+                out.modes[b] = BOGIE_RELEASE
+            else:
+                out.modes[b] = BOGIE_FILL
+        return out
