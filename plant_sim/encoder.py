@@ -61,8 +61,16 @@ class EncoderBank:
         """Encoder j's clock reading at plant time t, wrapped to 20 bits."""
         return (int(math.floor(t * self.clock_rate[j] * 1e6)) + self.clock_offset_us[j]) % TIME_MOD
 
-    def advance(self, j: int, theta0: float, theta1: float, omega0: float, omega1: float,
-                t0: float, h: float) -> None:
+    def advance(
+        self,
+        j: int,
+        theta0: float,
+        theta1: float,
+        omega0: float,
+        omega1: float,
+        t0: float,
+        h: float,
+    ) -> None:
         """Account for wheel j turning from theta0 to theta1 during [t0, t0 + h]."""
         pitch = self.pitch_rad
         k1 = int(theta1 // pitch)

@@ -68,9 +68,7 @@ class BrakeRigging:
     i_tot_middle_m3: float
 
     def __post_init__(self) -> None:
-        _positive(
-            i_tot_extremity_m3=self.i_tot_extremity_m3, i_tot_middle_m3=self.i_tot_middle_m3
-        )
+        _positive(i_tot_extremity_m3=self.i_tot_extremity_m3, i_tot_middle_m3=self.i_tot_middle_m3)
 
 
 @dataclass(frozen=True)

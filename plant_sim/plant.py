@@ -214,7 +214,11 @@ class Plant:
                 v.sonic_conductance_dm3_s_bar, v.critical_pressure_ratio, p_up, p_down, self.temp_k
             )
         return pn.orifice_mass_flow(
-            v.discharge_coefficient, v.orifice_area_mm2 * 1e-6, p_up, p_down, self.temp_k,
+            v.discharge_coefficient,
+            v.orifice_area_mm2 * 1e-6,
+            p_up,
+            p_down,
+            self.temp_k,
             self.p_atm / self.rt,
         )
 
@@ -229,9 +233,12 @@ class Plant:
             else:
                 k = self._k_mbp_release
             self.mbp_g += (target - self.mbp_g) * k
-        p_dist = pn.distributor_target_bar_g(
-            self.mbp_g / BAR, bp.running_bar_g, bp.full_service_bar_g, self._cyl_max_bar
-        ) * BAR
+        p_dist = (
+            pn.distributor_target_bar_g(
+                self.mbp_g / BAR, bp.running_bar_g, bp.full_service_bar_g, self._cyl_max_bar
+            )
+            * BAR
+        )
         k_fill = self._k_fill
         k_rel = self._k_rel
         rt = self.rt
@@ -278,9 +285,16 @@ class Plant:
         for d in range(len(self.m_aux)):
             p_aux = self.m_aux[d] * rt / self.v_aux[d]
             if p_mbp > p_aux:
-                flow = pn.iso6358_mass_flow(
-                    self.params.air.recharge_conductance_dm3_s_bar, 0.5, p_mbp, p_aux, self.temp_k
-                ) * h
+                flow = (
+                    pn.iso6358_mass_flow(
+                        self.params.air.recharge_conductance_dm3_s_bar,
+                        0.5,
+                        p_mbp,
+                        p_aux,
+                        self.temp_k,
+                    )
+                    * h
+                )
                 flow = min(flow, self.v_aux[d] / rt * (p_mbp - p_aux))
                 self.m_aux[d] += flow
                 self.recharged_kg += flow

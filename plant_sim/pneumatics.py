@@ -75,7 +75,9 @@ def orifice_mass_flow(
     return cd * area_m2 * rho_up * root
 
 
-def weighing_valve_limit_bar_g(bogie_mass_kg: float, full_mass_kg: float, max_bar_g: float) -> float:
+def weighing_valve_limit_bar_g(
+    bogie_mass_kg: float, full_mass_kg: float, max_bar_g: float
+) -> float:
     """Figure 3: maximum cylinder pressure proportional to the bogie mass up to full_mass.
 
     The paper gives no empty-wagon pressure, so the line is taken through the

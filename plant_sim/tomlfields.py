@@ -49,7 +49,10 @@ def _coerce(value: Any, kind: Any, where: str, error: type[ValueError]) -> Any:
             return tuple(_coerce(v, args[0], f"{where}[{i}]", error) for i, v in enumerate(value))
         if len(value) != len(args):
             raise error(f"{where}: expected {len(args)} values, got {len(value)}")
-        return tuple(_coerce(v, a, f"{where}[{i}]", error) for i, (v, a) in enumerate(zip(value, args, strict=True)))
+        return tuple(
+            _coerce(v, a, f"{where}[{i}]", error)
+            for i, (v, a) in enumerate(zip(value, args, strict=True))
+        )
     if kind is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise error(f"{where}: expected a number, got {_describe(value)}")

@@ -199,9 +199,7 @@ class FloatCore:
         self, counts: list[int], edges: list[int], samples: list[int], valids: list[int]
     ) -> FloatOut:
         out = FloatOut()
-        measured = [
-            self._wheel(j, counts[j], edges[j], samples[j], valids[j]) for j in range(6)
-        ]
+        measured = [self._wheel(j, counts[j], edges[j], samples[j], valids[j]) for j in range(6)]
         fresh_speeds = [self.speed[j] for j in range(6) if measured[j]]
         if fresh_speeds:
             v_max = max(fresh_speeds)  # eq (15)
@@ -232,10 +230,19 @@ class FloatCore:
                 out.modes[b] = BOGIE_FILL
             elif ve < self.cutoff:
                 out.modes[b] = BOGIE_OFF
-            elif any(
-                self.ready[j] and out.creep[j] > out.threshold for j in (2 * b, 2 * b + 1)
-            ):
+            elif any(self.ready[j] and out.creep[j] > out.threshold for j in (2 * b, 2 * b + 1)):
                 out.modes[b] = BOGIE_RELEASE
             else:
                 out.modes[b] = BOGIE_FILL
         return out
+
+
+def latch_into(encoders: list[EncoderSim], inputs: object, t_sample: list[float]) -> None:
+    """Write each encoder's reading at t_sample[j] into an object with the four input
+    lists (firmware.core.CoreInputs, duck-typed); sets valid = 1 for every wheelset."""
+    for j, enc in enumerate(encoders):
+        c, e, s = enc.read(t_sample[j])
+        inputs.pulse_count[j] = c  # type: ignore[attr-defined]
+        inputs.edge_time_us[j] = e  # type: ignore[attr-defined]
+        inputs.sample_time_us[j] = s  # type: ignore[attr-defined]
+        inputs.valid[j] = 1  # type: ignore[attr-defined]

@@ -28,6 +28,7 @@ EXPECTED_MESSAGES = {
     "PlantTruthReservoir": (0x602, 8, "PLANT", 10),
     "PlantTruthWheels1": (0x603, 8, "PLANT", 10),
     "PlantTruthWheels2": (0x604, 4, "PLANT", 10),
+    "PlantTruthStop": (0x605, 8, "PLANT", None),
 }
 PROTECTED = {"ValveCommand", *(f"EncoderReading{n}" for n in range(1, 7))}
 TRUTH = [name for name in EXPECTED_MESSAGES if name.startswith("PlantTruth")]
@@ -87,13 +88,26 @@ def test_message_table(db: Database, name: str) -> None:
     assert m.comment, f"{name} has no comment"
 
 
-def test_cycle_time_attribute_is_declared() -> None:
+def test_cycle_time_attribute_is_declared(db: Database) -> None:
     text = DBC_PATH.read_text(encoding="ascii")
     assert re.search(r'^BA_DEF_ BO_ "GenMsgCycleTime" INT 0 \d+;$', text, re.M)
     assert re.search(r'^BA_DEF_DEF_ "GenMsgCycleTime" 0;$', text, re.M)
-    # every message has its own explicit cycle time, not the default
-    for frame_id, *_ in EXPECTED_MESSAGES.values():
-        assert re.search(rf'^BA_ "GenMsgCycleTime" BO_ {frame_id} [1-9]\d*;$', text, re.M)
+    assert re.search(r'^BA_DEF_ BO_ "GenMsgSendType" ENUM "Cyclic","NoMsgSendType";$', text, re.M)
+    assert re.search(r'^BA_DEF_DEF_ "GenMsgSendType" "Cyclic";$', text, re.M)
+    # every cyclic message has its own explicit cycle time, not the default; an
+    # event-sent message (GenMsgSendType = NoMsgSendType, exactly those) has none at all
+    for name, (frame_id, _length, _sender, cycle) in EXPECTED_MESSAGES.items():
+        m = db.get_message_by_name(name)
+        send_type = attr(m, "GenMsgSendType")
+        any_cycle = re.search(rf'^BA_ "GenMsgCycleTime" BO_ {frame_id} ', text, re.M)
+        if cycle is None:
+            assert send_type == "NoMsgSendType", name
+            assert m.send_type == "NoMsgSendType", name
+            assert any_cycle is None, name
+        else:
+            assert send_type in (None, "Cyclic"), name
+            assert m.send_type == "Cyclic", name
+            assert re.search(rf'^BA_ "GenMsgCycleTime" BO_ {frame_id} [1-9]\d*;$', text, re.M)
 
 
 def test_bus_is_classic_can(db: Database) -> None:
@@ -212,6 +226,8 @@ def test_truth_ranges_cover_the_physics(db: Database) -> None:
             assert physical_max(m, name) >= 10.0
             assert s.minimum is not None and s.minimum <= 0.0
     assert physical_max(reservoir, "AirConsumed") >= 10_000.0
+    stop = db.get_message_by_name("PlantTruthStop")
+    assert physical_max(stop, "StopDistance") >= physical_max(motion, "Distance")
     wheels = [
         (db.get_message_by_name("PlantTruthWheels1"), range(1, 5)),
         (db.get_message_by_name("PlantTruthWheels2"), range(5, 7)),
@@ -220,6 +236,32 @@ def test_truth_ranges_cover_the_physics(db: Database) -> None:
         assert [s.name for s in m.signals] == [f"WheelSpeed{n}" for n in numbers]
         for s in m.signals:
             assert (s.scale, s.unit, s.is_signed) == (0.001, "m/s", False)
+
+
+def test_truth_reservoir_and_stop_layout(db: Database) -> None:
+    reservoir = db.get_message_by_name("PlantTruthReservoir")
+    layout = [(s.name, s.start, s.length, s.is_signed, s.scale) for s in reservoir.signals]
+    assert layout == [
+        ("AuxResPressure1", 0, 16, True, 0.001),
+        ("AuxResPressure2", 16, 16, True, 0.001),
+        ("AirConsumed", 32, 24, False, 0.01),
+        ("Stopped", 56, 1, False, 1),
+        ("AppliedNO1", 57, 1, False, 1),
+        ("AppliedNC1", 58, 1, False, 1),
+        ("AppliedNO2", 59, 1, False, 1),
+        ("AppliedNC2", 60, 1, False, 1),
+        ("AppliedNO3", 61, 1, False, 1),
+        ("AppliedNC3", 62, 1, False, 1),
+    ]
+    stop = db.get_message_by_name("PlantTruthStop")
+    layout = [(s.name, s.start, s.length, s.is_signed, s.scale, s.unit) for s in stop.signals]
+    assert layout == [
+        ("StopDistance", 0, 24, False, 0.001, "m"),
+        ("StopTime", 24, 20, False, 0.001, "s"),
+        ("BrakeTime", 44, 20, False, 0.001, "s"),
+    ]
+    for m in (reservoir, stop):
+        assert all(s.byte_order == "little_endian" for s in m.signals), m.name
 
 
 def test_truth_is_for_the_recorder_only(db: Database) -> None:
@@ -231,10 +273,12 @@ def test_truth_is_for_the_recorder_only(db: Database) -> None:
 
 def test_every_signal_has_a_comment_and_physical_signals_have_units(db: Database) -> None:
     dimensionless = {"Crc", "AliveCounter", "Faults", "Stopped"}
+    flags = ("NO", "NC", "AppliedNO", "AppliedNC", "Mode", "Creep")
     for m in db.messages:
         for s in m.signals:
             assert s.comment, f"{m.name}.{s.name} has no comment"
-            if s.name.startswith(("NO", "NC", "Mode", "Creep")) or s.name in dimensionless:
+            if s.name.startswith(flags) or s.name in dimensionless:
+                assert not s.unit, f"{m.name}.{s.name} is unitless"
                 continue
             assert s.unit, f"{m.name}.{s.name} has no unit"
 
@@ -246,6 +290,7 @@ def test_pressure_comments_say_gauge_or_absolute(db: Database) -> None:
                 assert "GAUGE" in (s.comment or "") or "ABSOLUTE" in (s.comment or ""), s.name
     air = db.get_message_by_name("PlantTruthReservoir").get_signal_by_name("AirConsumed")
     assert air.unit == "NL" and "ABSOLUTE" in (air.comment or "")
+    assert "ISO 8778" in (air.comment or "") and "auxiliary reservoirs" in (air.comment or "")
 
 
 def test_cantools_dump_runs_cleanly() -> None:

@@ -10,7 +10,7 @@ import argparse
 import importlib
 import sys
 
-SUBCOMMANDS = ("sim",)
+SUBCOMMANDS = ("sim", "hil")
 
 
 class UserError(Exception):

@@ -47,7 +47,9 @@ def make_controller(name: str, sc: Scenario) -> Any:
     return None
 
 
-def simulate(sc: Scenario, params: WagonParams, controller: str) -> tuple[RunResult, dict[str, Any]]:
+def simulate(
+    sc: Scenario, params: WagonParams, controller: str
+) -> tuple[RunResult, dict[str, Any]]:
     """Run `controller` and the ideal reference; return the run and its metrics."""
     ideal = run(params, sc, None, ideal=True)
     res = ideal if controller == "ideal" else run(params, sc, make_controller(controller, sc))
@@ -87,7 +89,11 @@ def format_table(results: dict[str, dict[str, Any]]) -> str:
         cells = []
         for n in names:
             v = results[n].get(key)
-            text = "-" if v is None else (",".join(str(x) for x in v) if isinstance(v, list) else str(v))
+            text = (
+                "-"
+                if v is None
+                else (",".join(str(x) for x in v) if isinstance(v, list) else str(v))
+            )
             cells.append(f"{text:>18}")
         lines.append(f"{label:<{width}}" + "".join(cells))
     return "\n".join(lines)

@@ -1,0 +1,5 @@
+import sys
+
+from firmware.process import main
+
+sys.exit(main())

@@ -1,0 +1,226 @@
+"""`python -m firmware`: the WSP board as its own process on a CAN bus.
+
+Receives the encoder frames (CRC, alive counter, length and id checked; failures
+counted and ignored) into the board's latest-value buffers, ticks the core at
+10 Hz and sends ValveCommand, WspStatus and WspCreep.
+
+Modes:
+- realtime: its own scheduler on the monotonic clock with absolute deadlines
+  (tick k at t0 + k * 100 ms: no drift), measuring tick jitter and overruns;
+- lockstep: it ticks on the plant's Sync frame, as a board ticks on its timer
+  interrupt, and answers with the Sync's tick number.
+On SIGINT/SIGTERM, a bus error or a bus that goes away, it sends the valves
+de-energised (fill) and exits; a signal ends with status 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import can
+
+from can_dbc import AliveCounterChecker, Codec, FrameError
+from can_dbc.bus import BusOpenError, add_bus_arguments, open_bus
+from firmware.board import Board
+from firmware.calibration import CalibrationError, load_calibration
+from firmware.state import N_BOGIES, N_WHEELSETS
+
+TICK_S = 0.1
+ENCODER_NAMES = tuple(f"EncoderReading{j + 1}" for j in range(N_WHEELSETS))
+Q16 = 65536.0
+
+
+class FirmwareNode:
+    """The board on a bus. `handle()` takes frames, `tick()` runs the core and sends."""
+
+    def __init__(self, bus: can.BusABC, board: Board, controller: str = "paper") -> None:
+        self.bus = bus
+        self.board = board
+        self.controller = controller
+        self.codec = Codec()
+        self.counters = AliveCounterChecker()
+        self.encoder_index = {self.codec.frame_id(n): j for j, n in enumerate(ENCODER_NAMES)}
+        self.encoder_name = dict(enumerate(ENCODER_NAMES))
+        self.sync_id = self.codec.frame_id("Sync")
+        self.known_ids = {self.codec.frame_id(n) for n in self.codec.message_names}
+        self.rejected: dict[str, int] = {}
+        self.frames_in = 0
+        self.ticks = 0
+        self.send_errors = 0
+        self.stop = False
+        self.last_error = ""
+        self._valves: dict[str, int] = {f"N{c}{b + 1}": 0 for b in range(N_BOGIES) for c in "OC"}
+
+    def _reject(self, kind: str) -> None:
+        self.rejected[kind] = self.rejected.get(kind, 0) + 1
+
+    def handle(self, msg: can.Message) -> int | None:
+        """Take one received frame. Returns the tick number of a Sync frame, else None."""
+        self.frames_in += 1
+        aid = msg.arbitration_id
+        j = self.encoder_index.get(aid)
+        if j is None and aid != self.sync_id:
+            if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+                self._reject("FrameFormatError")
+            elif aid not in self.known_ids:
+                self._reject("UnknownFrameError")
+            return None  # other nodes' frames (valve commands, truth): not for the board
+        try:
+            name, sig = self.codec.decode_message(msg, scaling=False)
+        except FrameError as exc:
+            self._reject(type(exc).__name__)
+            return None
+        if j is not None:
+            check = self.counters.update(name, int(sig["AliveCounter"]))
+            if not check.ok:
+                self._reject(f"counter_{check.status.name.lower()}")
+                return None
+            self.board.on_encoder(
+                j, int(sig["PulseCount"]), int(sig["EdgeTime"]), int(sig["SampleTime"])
+            )
+            return None
+        return int(sig["Tick"])
+
+    def tick(self, tick_no: int | None = None) -> None:
+        """One core step on the buffered readings, then send the three WSP frames."""
+        out = self.board.tick()
+        self.ticks += 1
+        t = (out.tick if tick_no is None else tick_no) & 0xFFFF
+        energise = self.controller == "paper"
+        for b in range(N_BOGIES):
+            self._valves[f"NO{b + 1}"] = out.no_cmd[b] if energise else 0
+            self._valves[f"NC{b + 1}"] = out.nc_cmd[b] if energise else 0
+        self._send("ValveCommand", {**self._valves, "Tick": t})
+        status: dict[str, Any] = {
+            "VEst": min(65535, max(0, round(out.v_est * 1000 / Q16))),
+            "Faults": out.faults & 0xFFFF,
+            "Tick": t,
+        }
+        for b in range(N_BOGIES):
+            status[f"Mode{b + 1}"] = out.bogie_state[b] if energise else 0
+        self._send("WspStatus", status)
+        creep = {
+            f"Creep{j + 1}": max(-512, min(511, round(out.creep[j] / Q16 / 0.002)))
+            for j in range(N_WHEELSETS)
+        }
+        self._send("WspCreep", creep)
+
+    def send_safe_state(self) -> None:
+        """Valves de-energised on every bogie: fill, brakes applied."""
+        for key in self._valves:
+            self._valves[key] = 0
+        self._send("ValveCommand", {**self._valves, "Tick": self.board.state.tick & 0xFFFF})
+
+    def _send(self, name: str, raw: dict[str, Any]) -> None:
+        try:
+            self.bus.send(self.codec.make_message(name, raw, scaling=False), timeout=0.05)
+        except (can.CanError, OSError) as exc:
+            self.send_errors += 1
+            self.last_error = str(exc)
+            if isinstance(exc, OSError) and exc.errno in (19, 6):  # ENODEV, ENXIO: gone
+                self.stop = True
+
+    def _recv(self, timeout: float) -> can.Message | None:
+        try:
+            return self.bus.recv(timeout)
+        except (can.CanError, OSError) as exc:
+            self.last_error = f"bus receive failed: {exc}"
+            self.stop = True
+            return None
+
+    def run_lockstep(self) -> None:
+        while not self.stop:
+            msg = self._recv(0.1)
+            if msg is None:
+                continue
+            tick_no = self.handle(msg)
+            if tick_no is not None:
+                self.tick(tick_no)
+
+    def run_realtime(self, stats: dict[str, Any]) -> None:
+        """Absolute deadlines t0 + k * TICK_S on the monotonic clock."""
+        jitter_us: list[float] = []
+        overruns = 0
+        t0 = time.monotonic() + TICK_S
+        k = 0
+        while not self.stop:
+            deadline = t0 + k * TICK_S
+            now = time.monotonic()
+            if now < deadline:
+                msg = self._recv(min(deadline - now, 0.1))
+                if msg is not None:
+                    self.handle(msg)
+                continue
+            jitter_us.append((now - deadline) * 1e6)
+            self.tick()
+            k += 1
+            late = time.monotonic() - (t0 + k * TICK_S)
+            if late > 0:  # the next deadline already passed: an overrun; skip to the future
+                skipped = int(late // TICK_S) + 1
+                overruns += skipped
+                k += skipped
+        stats["jitter_us"] = jitter_us
+        stats["overruns"] = overruns
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m firmware", description=__doc__.splitlines()[0])
+    add_bus_arguments(p)
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--controller", choices=("paper", "off"), default="paper")
+    p.add_argument("--calibration", help="calibration TOML (default: firmware/calibration)")
+    p.add_argument("--pulses-per-rev", type=int, help="override the calibration's encoder ppr")
+    p.add_argument("--stats", type=Path, help="write run statistics (JSON) here at exit")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        cal = load_calibration(args.calibration)
+        if args.pulses_per_rev:
+            import dataclasses
+
+            cal = dataclasses.replace(cal, pulses_per_rev=args.pulses_per_rev)
+        bus = open_bus(args)
+    except (CalibrationError, BusOpenError) as exc:
+        print(f"firmware: error: {exc}", file=sys.stderr)
+        return 2
+    node = FirmwareNode(bus, Board(cal), args.controller)
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        node.stop = True
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    stats: dict[str, Any] = {"mode": args.mode, "controller": args.controller}
+    print("firmware: ready", flush=True)
+    try:
+        if args.mode == "lockstep":
+            node.run_lockstep()
+        else:
+            node.run_realtime(stats)
+    finally:
+        node.send_safe_state()
+        bus.shutdown()
+    stats.update(
+        ticks=node.ticks,
+        frames_in=node.frames_in,
+        rejected=node.rejected,
+        send_errors=node.send_errors,
+        last_error=node.last_error,
+    )
+    if args.stats:
+        args.stats.write_text(json.dumps(stats) + "\n")
+    if node.last_error:
+        print(f"firmware: stopped: {node.last_error}; valves de-energised", file=sys.stderr)
+        return 1
+    print(f"firmware: stopped after {node.ticks} ticks; valves de-energised", flush=True)
+    return 0

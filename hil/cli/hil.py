@@ -1,0 +1,115 @@
+"""`wsp hil`: a hardware-in-the-loop run over a CAN bus (vcan0 by default)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def add_subparser(sub: Any) -> None:
+    p = sub.add_parser("hil", help="run firmware and plant as processes over CAN, record, report")
+    p.add_argument("--scenario", required=True, help="scenario name (hil/scenarios) or path")
+    p.add_argument("--controller", choices=("off", "paper"), default="paper")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--interface", default="socketcan", help="python-can interface")
+    p.add_argument("--channel", default="vcan0", help="CAN channel")
+    p.add_argument("--out", type=Path, required=True, help="folder for trace, metrics, plots")
+    p.add_argument("--uml", action="store_true", help="run inside a User-Mode Linux guest")
+    p.add_argument("--timeout", type=float, default=900.0, help="give up after this [s]")
+    p.add_argument("--fallback", type=float, default=0.2, help="plant valve fallback [s]")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.set_defaults(func=main)
+
+
+def guest_argv(args: argparse.Namespace) -> list[str]:
+    """The same command for inside the guest, without --uml."""
+    argv = [
+        sys.executable,
+        "-m",
+        "hil.cli",
+        "hil",
+        "--scenario",
+        args.scenario,
+        "--controller",
+        args.controller,
+        "--mode",
+        args.mode,
+        "--interface",
+        args.interface,
+        "--channel",
+        args.channel,
+        "--out",
+        str(args.out.resolve()),
+        "--timeout",
+        str(args.timeout),
+        "--fallback",
+        str(args.fallback),
+    ]
+    if args.no_plots:
+        argv.append("--no-plots")
+    return argv
+
+
+def main(args: argparse.Namespace) -> int:
+    from hil.cli import UserError
+
+    if args.uml:
+        from hil.uml import run_in_guest
+
+        args.out.mkdir(parents=True, exist_ok=True)
+        rc = run_in_guest(
+            guest_argv(args),
+            cwd=os.getcwd(),
+            timeout_s=args.timeout + 60,
+            log_path=str(args.out.resolve() / "guest.log"),
+        )
+        metrics_path = args.out / "metrics.json"
+        if metrics_path.exists():
+            _print_summary(json.loads(metrics_path.read_text()))
+        elif rc != 0:
+            raise UserError(
+                f"the HIL run in the UML guest failed (status {rc}); see {args.out}/guest.log"
+            )
+        return rc
+    if args.interface == "socketcan":
+        from hil.vcan import host_has_vcan
+
+        if not host_has_vcan(args.channel):
+            raise UserError(
+                f"no SocketCAN interface {args.channel} on this host: run `make vcan` "
+                "(Linux with the vcan module), or add --uml to run in a User-Mode Linux guest"
+            )
+    from hil.hil_run import HilSettings, run_hil
+
+    rc, metrics = run_hil(
+        HilSettings(
+            scenario=args.scenario,
+            controller=args.controller,
+            mode=args.mode,
+            interface=args.interface,
+            channel=args.channel,
+            out=args.out,
+            timeout_s=args.timeout,
+            fallback_s=args.fallback,
+            plots=not args.no_plots,
+        )
+    )
+    _print_summary(metrics)
+    return rc
+
+
+def _print_summary(m: dict[str, Any]) -> None:
+    from hil.cli.sim import format_table
+
+    print(
+        f"HIL {m.get('mode')} run of {m.get('scenario')} on {m.get('interface')}:{m.get('channel')}"
+    )
+    print(format_table({f"hil {m.get('controller')}": m}))
+    print(
+        f"frames recorded {m.get('frames_recorded')}, wall time {m.get('wall_time_s')} s, "
+        f"firmware exit {m.get('firmware_exit')}, plant exit {m.get('plant_exit')}"
+    )

@@ -1,0 +1,195 @@
+"""One hardware-in-the-loop run: firmware and plant as separate OS processes on a
+CAN bus, every frame recorded, metrics and plots made from the recorded trace.
+
+The recorder is this process (the DBC's RECORDER node): python-can's Notifier feeds
+a candump `.log` writer and a `.blf` writer. Nothing here assumes vcan: any
+python-can interface both child processes can open works (socketcan on vcan0 or
+can0; a real board on slcan replaces the firmware process, see README).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+import can
+
+from can_dbc.bus import open_bus
+from hil.metrics import compute_metrics
+from hil.offline import run as run_offline
+from hil.trace import read_trace
+from plant_sim.params import load_params
+from plant_sim.scenario import Scenario, load_scenario
+
+
+@dataclass
+class HilSettings:
+    scenario: str
+    controller: str = "paper"
+    mode: str = "lockstep"
+    interface: str | None = "socketcan"
+    channel: str | None = "vcan0"
+    out: Path = Path("out/hil")
+    timeout_s: float = 900.0
+    fallback_s: float = 0.2
+    plots: bool = True
+
+
+class HilError(RuntimeError):
+    """The run could not be made (a process failed to start or did not finish)."""
+
+
+def _bus_args(st: HilSettings) -> list[str]:
+    args: list[str] = []
+    if st.interface:
+        args += ["--interface", st.interface]
+    if st.channel:
+        args += ["--channel", st.channel]
+    return args
+
+
+def _wait_ready(proc: subprocess.Popen[str], timeout_s: float) -> None:
+    assert proc.stdout is not None
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            if proc.poll() is not None:
+                raise HilError(f"firmware process exited with status {proc.returncode} at start")
+            continue
+        if "firmware: ready" in line:
+            return
+    raise HilError("firmware process did not report ready within {timeout_s} s")
+
+
+def _terminate(proc: subprocess.Popen[Any], timeout_s: float = 10.0) -> int:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return int(proc.returncode)
+
+
+def run_hil(st: HilSettings) -> tuple[int, dict[str, Any]]:
+    """Run, record, stop, report. Returns (exit status, metrics)."""
+    sc: Scenario = load_scenario(st.scenario)
+    params = load_params(sc.wagon)
+    out = st.out
+    out.mkdir(parents=True, exist_ok=True)
+    log_path = out / "trace.log"
+    blf_path = out / "trace.blf"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    rec_bus = open_bus(
+        None,
+        **({"interface": st.interface} if st.interface else {}),
+        **({"channel": st.channel} if st.channel else {}),
+    )
+    log_writer = can.CanutilsLogWriter(str(log_path), channel=st.channel or "can0")
+    blf_writer = can.BLFWriter(str(blf_path))
+    notifier = can.Notifier(rec_bus, [log_writer, blf_writer], timeout=0.1)
+    fw_log: IO[str] = open(out / "firmware.log", "w")  # noqa: SIM115
+    plant_log: IO[str] = open(out / "plant.log", "w")  # noqa: SIM115
+    fw: subprocess.Popen[str] | None = None
+    plant: subprocess.Popen[str] | None = None
+    t0 = time.monotonic()
+    rc_plant = rc_fw = -1
+    try:
+        fw = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "firmware",
+                "--mode",
+                st.mode,
+                "--controller",
+                st.controller,
+                "--pulses-per-rev",
+                str(sc.encoders.pulses_per_rev),
+                "--stats",
+                str(out / "firmware_stats.json"),
+                *_bus_args(st),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=fw_log,
+            text=True,
+            env=env,
+        )
+        _wait_ready(fw, 30.0)
+        plant = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "plant_sim",
+                "--scenario",
+                sc.source_path,
+                "--mode",
+                st.mode,
+                "--fallback",
+                str(st.fallback_s),
+                "--stats",
+                str(out / "plant_stats.json"),
+                *_bus_args(st),
+            ],
+            stdout=plant_log,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=env,
+        )
+        try:
+            rc_plant = plant.wait(st.timeout_s)
+        except subprocess.TimeoutExpired:
+            rc_plant = 124
+        time.sleep(0.3)  # the last frames reach the recorder
+        rc_fw = _terminate(fw)
+    finally:
+        for p in (plant, fw):
+            if p is not None and p.poll() is None:
+                _terminate(p)
+        if fw is not None and fw.stdout is not None:
+            fw_log.write(fw.stdout.read() or "")
+        notifier.stop()
+        log_writer.stop()
+        blf_writer.stop()
+        rec_bus.shutdown()
+        fw_log.close()
+        plant_log.close()
+    wall = time.monotonic() - t0
+    trace = read_trace(log_path)
+    metrics: dict[str, Any] = {}
+    if trace.has_truth:
+        series = trace.series()
+        ideal = run_offline(params, sc, None, ideal=True).series.stopping_distance_m
+        metrics = compute_metrics(series, ideal)
+        if st.plots:
+            from hil.plots import write_run_plots
+
+            write_run_plots(series, params, out / "plots", f"HIL {st.controller}")
+    metrics.update(
+        {
+            "controller": st.controller,
+            "scenario": sc.name,
+            "scenario_file": sc.source_path,
+            "parameter_file": params.source_path,
+            "mode": st.mode,
+            "interface": st.interface,
+            "channel": st.channel,
+            "frames_recorded": trace.frames,
+            "valve_command_frames": len(trace.valve_commands),
+            "wall_time_s": round(wall, 3),
+            "firmware_exit": rc_fw,
+            "plant_exit": rc_plant,
+        }
+    )
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    ok = rc_plant == 0 and rc_fw == 0 and metrics.get("stopped") is True
+    return (0 if ok else 1), metrics

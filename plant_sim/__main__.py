@@ -1,0 +1,5 @@
+import sys
+
+from plant_sim.process import main
+
+sys.exit(main())

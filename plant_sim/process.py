@@ -1,0 +1,286 @@
+"""`python -m plant_sim`: the bench, the plant on a CAN bus.
+
+Integrates the plant, publishes the six encoder readings at their sample period and
+the truth frames at the record period, and applies valve commands.
+- lockstep: before tick k the plant sends the encoder readings latched at t_k, then
+  Sync(k); it waits for the ValveCommand of tick k (or `--command-timeout`), then
+  advances 100 ms of plant time. The command reaches the valves after the
+  scenario's latency, exactly as in the in-process loop.
+- realtime: paced to the wall clock (absolute deadlines on the monotonic clock);
+  a command is applied when it arrives (plus the scenario's latency).
+Like a real valve driver, the valves fall back to de-energised (fill) when no valid
+command has arrived for `--fallback` seconds. Frames failing CRC, alive counter,
+length or id checks are counted and ignored. Exit status 0 when the wagon stopped,
+1 when the run hit its time limit, 2 on bad arguments or files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from collections import deque
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import can
+
+from can_dbc import AliveCounterChecker, Codec, FrameError
+from can_dbc.bus import BusOpenError, add_bus_arguments, open_bus
+from plant_sim.errors import PlantInputError
+from plant_sim.params import N_BOGIES, N_WHEELSETS, load_params
+from plant_sim.plant import BAR, Plant
+from plant_sim.scenario import load_scenario
+
+TICK_S = 0.1
+
+
+def _clamp(x: float, lo: float, hi: float) -> float:
+    return lo if x < lo else hi if x > hi else x
+
+
+class PlantNode:
+    """The plant on a bus: publishes readings and truth, takes valve commands."""
+
+    def __init__(
+        self, bus: can.BusABC, plant: Plant, fallback_s: float = 0.2, command_timeout_s: float = 2.0
+    ) -> None:
+        self.bus = bus
+        self.plant = plant
+        self.codec = Codec()
+        self.counters = AliveCounterChecker()
+        self.valve_id = self.codec.frame_id("ValveCommand")
+        h = plant.h
+        self.n_tick = int(round(TICK_S / h))
+        self.n_latency = int(round(plant.scenario.run.valve_latency_s / h))
+        self.n_record = int(round(plant.scenario.run.record_period_s / h))
+        self.n_fallback = max(1, int(round(fallback_s / h)))
+        self.command_timeout_s = command_timeout_s
+        self.pending: deque[tuple[int, list[int], list[int]]] = deque()
+        self.n_last_valid = 0
+        self.rejected: dict[str, int] = {}
+        self.missed_commands = 0
+        self.fallbacks = 0
+        self.in_fallback = False
+        self.stop = False
+        self.send_errors = 0
+
+    # ---- frames out
+    def _send(self, name: str, signals: dict[str, Any], scaling: bool = True) -> None:
+        try:
+            self.bus.send(self.codec.make_message(name, signals, scaling=scaling), timeout=0.05)
+        except (can.CanError, OSError):
+            self.send_errors += 1
+
+    def publish_encoders(self) -> None:
+        enc = self.plant.encoders
+        for j in range(N_WHEELSETS):
+            self._send(
+                f"EncoderReading{j + 1}",
+                {
+                    "PulseCount": enc.pulse_count[j],
+                    "EdgeTime": enc.edge_time_us[j],
+                    "SampleTime": enc.sample_time_us[j],
+                },
+                scaling=False,
+            )
+
+    def publish_truth(self) -> None:
+        p = self.plant
+        sim_ms = int(round(p.t * 1000))
+        x = p.distance_since_brake if p.n > p.n_brake else 0.0
+        self._send(
+            "PlantTruthMotion",
+            {
+                "SimTime": sim_ms,
+                "VehicleSpeed": _clamp(p.v, 0.0, 65.535),
+                "Distance": _clamp(x, 0.0, 16383.75),
+            },
+        )
+        pr = {f"BcPressure{b + 1}": _clamp(p.p_cyl_g(b) / BAR, -32.0, 32.0) for b in range(3)}
+        pr["MbpPressure"] = _clamp(p.mbp_g / BAR, -32.0, 32.0)
+        self._send("PlantTruthPressure", pr)
+        res: dict[str, Any] = {
+            "AuxResPressure1": _clamp(p.p_aux_g(0) / BAR, -32.0, 32.0),
+            "AuxResPressure2": _clamp(p.p_aux_g(1) / BAR, -32.0, 32.0),
+            "AirConsumed": _clamp(p.air_consumed_nl, 0.0, 167772.15),
+            "Stopped": 1 if p.stopped else 0,
+        }
+        for b in range(N_BOGIES):
+            res[f"AppliedNO{b + 1}"] = p.w_no[b]
+            res[f"AppliedNC{b + 1}"] = p.w_nc[b]
+        self._send("PlantTruthReservoir", res)
+        wheel = [_clamp(w * r, 0.0, 65.535) for w, r in zip(p.omega, p.radius, strict=True)]
+        self._send("PlantTruthWheels1", {f"WheelSpeed{j + 1}": wheel[j] for j in range(4)})
+        self._send("PlantTruthWheels2", {f"WheelSpeed{j + 1}": wheel[j] for j in (4, 5)})
+
+    def publish_stop(self) -> None:
+        p = self.plant
+        self._send(
+            "PlantTruthStop",
+            {
+                "StopDistance": _clamp(p.distance_since_brake, 0.0, 16777.215),
+                "StopTime": _clamp(p.t_stop, 0.0, 1048.575),
+                "BrakeTime": _clamp(p.n_brake * p.h, 0.0, 1048.575),
+            },
+        )
+
+    def send_sync(self, k: int) -> None:
+        self._send("Sync", {"Tick": k & 0xFFFF, "SimTime": int(round(self.plant.t * 1000))})
+
+    # ---- frames in
+    def take_command(self, msg: can.Message) -> tuple[int, list[int], list[int]] | None:
+        """Decode a ValveCommand; None (counted) if it is not a valid one."""
+        if msg.arbitration_id != self.valve_id:
+            return None
+        try:
+            name, sig = self.codec.decode_message(msg, scaling=False)
+        except FrameError as exc:
+            self.rejected[type(exc).__name__] = self.rejected.get(type(exc).__name__, 0) + 1
+            return None
+        check = self.counters.update(name, int(sig["AliveCounter"]))
+        if not check.ok and check.status.name != "INITIAL":
+            key = f"counter_{check.status.name.lower()}"
+            self.rejected[key] = self.rejected.get(key, 0) + 1
+            return None
+        no = [int(sig[f"NO{b + 1}"]) for b in range(N_BOGIES)]
+        nc = [int(sig[f"NC{b + 1}"]) for b in range(N_BOGIES)]
+        return int(sig["Tick"]), no, nc
+
+    def _recv(self, timeout: float) -> can.Message | None:
+        try:
+            return self.bus.recv(timeout)
+        except (can.CanError, OSError):
+            self.stop = True
+            return None
+
+    def _accept(self, no: list[int], nc: list[int]) -> None:
+        self.pending.append((self.plant.n + self.n_latency, no, nc))
+        self.n_last_valid = self.plant.n
+
+    def _apply_due(self) -> None:
+        p = self.plant
+        while self.pending and self.pending[0][0] <= p.n:
+            _, no, nc = self.pending.popleft()
+            p.set_valves(no, nc)
+            self.in_fallback = False
+        if not self.in_fallback and p.n - self.n_last_valid > self.n_fallback + self.n_latency:
+            if any(p.w_no) or any(p.w_nc):
+                p.set_valves([0] * N_BOGIES, [0] * N_BOGIES)
+            self.in_fallback = True
+            self.fallbacks += 1
+
+    def _advance(self) -> None:
+        p = self.plant
+        self._apply_due()
+        p.step()
+        if p.n % p.n_sample == 0:
+            self.publish_encoders()
+        if p.n % self.n_record == 0 or p.done:
+            self.publish_truth()
+
+    def run_lockstep(self) -> None:
+        p = self.plant
+        self.publish_encoders()
+        self.publish_truth()
+        k = 0
+        while not p.done and not self.stop:
+            if p.n % self.n_tick == 0:
+                self.send_sync(k)
+                deadline = time.monotonic() + self.command_timeout_s
+                got = False
+                while not got and not self.stop:
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        break
+                    msg = self._recv(left)
+                    if msg is None:
+                        continue
+                    cmd = self.take_command(msg)
+                    if cmd is not None and cmd[0] == (k & 0xFFFF):
+                        self._accept(cmd[1], cmd[2])
+                        got = True
+                if not got:
+                    self.missed_commands += 1
+                k += 1
+            self._advance()
+
+    def run_realtime(self) -> None:
+        p = self.plant
+        self.publish_encoders()
+        self.publish_truth()
+        t0 = time.monotonic()
+        k = 0
+        while not p.done and not self.stop:
+            deadline = t0 + p.n * p.h
+            while not self.stop:
+                left = deadline - time.monotonic()
+                msg = self._recv(max(0.0, left)) if left > 0 else None
+                if msg is not None:
+                    cmd = self.take_command(msg)
+                    if cmd is not None:
+                        self._accept(cmd[1], cmd[2])
+                if left <= 0:
+                    break
+            if p.n % self.n_tick == 0:
+                self.send_sync(k)
+                k += 1
+            self._advance()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m plant_sim", description=__doc__.splitlines()[0])
+    add_bus_arguments(p)
+    p.add_argument("--scenario", required=True, help="scenario name or path")
+    p.add_argument("--params", help="wagon parameter file (default: the scenario's wagon)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--fallback", type=float, default=0.2, help="valve fallback time [s]")
+    p.add_argument("--command-timeout", type=float, default=2.0, help="lockstep wait [s]")
+    p.add_argument("--stats", type=Path, help="write run statistics (JSON) here at exit")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        sc = load_scenario(args.scenario)
+        params = load_params(args.params or sc.wagon)
+        bus = open_bus(args)
+    except (PlantInputError, BusOpenError) as exc:
+        print(f"plant_sim: error: {exc}", file=sys.stderr)
+        return 2
+    node = PlantNode(bus, Plant(params, sc), args.fallback, args.command_timeout)
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        node.stop = True
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    t_wall = time.monotonic()
+    try:
+        if args.mode == "lockstep":
+            node.run_lockstep()
+        else:
+            node.run_realtime()
+        if node.plant.stopped:
+            node.publish_stop()
+    finally:
+        bus.shutdown()
+    wall = time.monotonic() - t_wall
+    stats = {
+        "mode": args.mode,
+        "sim_time_s": node.plant.t,
+        "wall_time_s": wall,
+        "stopped": node.plant.stopped,
+        "missed_commands": node.missed_commands,
+        "fallbacks": node.fallbacks,
+        "rejected": node.rejected,
+        "send_errors": node.send_errors,
+    }
+    if args.stats:
+        args.stats.write_text(json.dumps(stats) + "\n")
+    print(f"plant_sim: {json.dumps(stats)}", flush=True)
+    return 0 if node.plant.stopped else 1

@@ -1,0 +1,224 @@
+"""Fixed-point core vs the float reference, tick by tick, over the input space.
+
+Scenarios (hypothesis): vehicle speeds 0-40 m/s with accelerations from -3 to +1 m/s^2,
+per-wheelset slides and locks (up to 100 % for tens of ticks: no pulses at all), per-
+wheel radii 0.40-0.50 m and pulses per revolution, clock offsets near the 20-bit wrap,
+count offsets near the 12-bit wrap, sample jitter, random and long runs of invalid
+readings.  Both cores see the same integer readings from tests/float_reference.py's
+encoder.  Asserted on every tick, with the bounds documented in firmware.fixed and
+firmware.estimator:
+
+- readiness and which wheelsets are measured agree exactly;
+- |wheel speed| difference <= SPEED_ERROR_MPS;
+- |v_est| difference <= b_k, the estimator's recursive bound;
+- |creep| difference <= creep_error_bound(...);
+- the bogie decisions are identical, except on ticks where v_est is within its bound
+  (+ rounding of the limit) of a band edge or the cut-off, or, per bogie, where a
+  wheelset's float creep is within its bound (+ threshold rounding) of the threshold.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass, replace
+
+from float_reference import FloatCore, latch_into
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as hs
+
+from firmware import fixed
+from firmware.calibration import load_calibration
+from firmware.core import CoreInputs, CoreOutputs, CoreState, init, step
+
+CLOCK_MASK = (1 << 20) - 1
+Q = 65536.0
+E_V = fixed.SPEED_ERROR_MPS
+E_A = fixed.ACCEL_DT_ERROR_MPS
+TICK = 0.1
+
+
+@dataclass
+class Scenario:
+    n_ticks: int
+    ppr: int
+    radii: tuple[float, ...]
+    v0: float
+    accels: list[float]
+    slips: list[list[tuple[int, int, float, int]]]  # per wheel: (start, length, depth, ramp)
+    clock_offsets: list[int]
+    count_offsets: list[int]
+    phases: list[float]
+    p_invalid: float
+    gap: tuple[int, int, int] | None  # wheel, start, length
+    seed: int
+
+
+@hs.composite
+def scenarios(draw: hs.DrawFn) -> Scenario:
+    n = draw(hs.integers(8, 90))
+    slip = hs.tuples(
+        hs.integers(0, n), hs.integers(1, 60), hs.floats(0.0, 1.0), hs.integers(0, 4)
+    )
+    clock = hs.one_of(hs.integers(0, CLOCK_MASK), hs.integers(CLOCK_MASK - 400_000, CLOCK_MASK))
+    count = hs.one_of(hs.integers(0, 4095), hs.integers(3900, 4095))
+    return Scenario(
+        n_ticks=n,
+        ppr=draw(hs.sampled_from([60, 100, 128])),
+        radii=tuple(draw(hs.floats(0.40, 0.50)) for _ in range(6)),
+        v0=draw(hs.one_of(hs.floats(0.0, 40.0), hs.sampled_from([0.0, 0.5, 3.4, 40.0]))),
+        accels=draw(hs.lists(hs.floats(-3.0, 1.0), min_size=1, max_size=10)),
+        slips=[draw(hs.lists(slip, max_size=2)) for _ in range(6)],
+        clock_offsets=[draw(clock) for _ in range(6)],
+        count_offsets=[draw(count) for _ in range(6)],
+        phases=[draw(hs.floats(0.0, 0.999)) for _ in range(6)],
+        p_invalid=draw(hs.sampled_from([0.0, 0.0, 0.05, 0.3])),
+        gap=draw(
+            hs.none()
+            | hs.tuples(hs.integers(0, 5), hs.integers(0, n), hs.integers(1, 14))
+        ),
+        seed=draw(hs.integers(0, 2**32 - 1)),
+    )
+
+
+def wheel_speeds(sc: Scenario) -> list[list[float]]:
+    """Per tick k (t = k * 0.1 s), the six wheelset speeds in m/s."""
+    rows = []
+    v = sc.v0
+    for k in range(sc.n_ticks + 1):
+        if k:
+            v = min(40.0, max(0.0, v + sc.accels[(k // 10) % len(sc.accels)] * TICK))
+        row = []
+        for j in range(6):
+            slip = 0.0
+            for start, length, depth, ramp in sc.slips[j]:
+                if start <= k < start + length:
+                    slip = max(slip, depth * min(1.0, (k - start + 1) / (ramp + 1)))
+            row.append(v * (1.0 - slip))
+        rows.append(row)
+    return rows
+
+
+class Bounds:
+    """The estimator's documented error recursion, fed by the float reference."""
+
+    def __init__(self) -> None:
+        self.b = E_V
+
+    def update(self, was_ready: bool, fresh_any: bool, margin: float) -> float:
+        if fresh_any and (not was_ready or margin > self.b + E_A + E_V):
+            self.b = E_V
+        else:
+            self.b = max(E_V, self.b + E_A)
+        return self.b
+
+
+def run_and_compare(sc: Scenario) -> tuple[int, int]:
+    """Run both cores; assert the documented agreement; return (compared, excused)."""
+    from float_reference import EncoderSim
+
+    cal = replace(load_calibration(), pulses_per_rev=sc.ppr, wheel_radius_m=sc.radii)
+    st: CoreState = init(cal, debug=True)
+    ref = FloatCore(sc.radii, sc.ppr)
+    speeds = wheel_speeds(sc)
+    encs = [
+        EncoderSim(sc.radii[j], sc.ppr, sc.clock_offsets[j], sc.count_offsets[j],
+                   sc.phases[j], v0=speeds[0][j])
+        for j in range(6)
+    ]  # fmt: skip
+    rng = random.Random(sc.seed)
+    inp, out = CoreInputs(), CoreOutputs()
+    bounds = Bounds()
+    edges = ref.bands[1:] + [ref.cutoff]
+    compared = excused = 0
+    for k in range(1, sc.n_ticks + 1):
+        t = k * TICK
+        for j in range(6):
+            encs[j].drive_to(t, speeds[k][j])
+        latch_into(encs, inp, [t - rng.uniform(0.0, 0.008) for _ in range(6)])
+        for j in range(6):
+            bad = rng.random() < sc.p_invalid
+            if sc.gap and sc.gap[0] == j and sc.gap[1] <= k < sc.gap[1] + sc.gap[2]:
+                bad = True
+            inp.valid[j] = 0 if bad else 1
+        was_ready = ref.v_ready
+        fo = ref.step(inp.pulse_count, inp.edge_time_us, inp.sample_time_us, inp.valid)
+        step(st, inp, out)
+        ctx = f"tick {k}"
+
+        assert bool(st.v_est_ready) == fo.v_ready, ctx
+        assert [bool(x) for x in st.ready] == fo.ready, ctx
+        assert [bool(x) for x in st.fresh] == fo.fresh, ctx
+        for j in range(6):
+            if fo.ready[j] and out.wheel_speed[j] < fixed.I32_MAX:
+                assert abs(out.wheel_speed[j] / Q - fo.speed[j]) <= E_V, (ctx, j)
+        if not fo.v_ready:
+            assert out.bogie_state == [1, 1, 1], ctx
+            continue
+        b = bounds.update(was_ready, any(fo.fresh), fo.branch_margin)
+        assert abs(out.v_est / Q - fo.v_est) <= b + 1e-12, (ctx, b)
+        ve = fo.v_est
+        cb = [
+            fixed.creep_error_bound(ve, fo.speed[j], b, E_V) if fo.ready[j] else 0.0
+            for j in range(6)
+        ]
+        for j in range(6):
+            if fo.ready[j] and math.isfinite(cb[j]):
+                assert abs(out.creep[j] / Q - fo.creep[j]) <= cb[j] + 1e-12, (ctx, j)
+        if any(abs(ve - e) <= b + fixed.SPEED_LIMIT_ERROR_MPS for e in edges):
+            excused += 3
+            continue
+        for bogie in range(3):
+            near = any(
+                fo.ready[j] and abs(fo.creep[j] - fo.threshold) <= cb[j] + fixed.THRESHOLD_ERROR
+                for j in (2 * bogie, 2 * bogie + 1)
+            )
+            if near:
+                excused += 1
+                continue
+            compared += 1
+            assert out.bogie_state[bogie] == fo.modes[bogie], (ctx, bogie)
+    assert st.width_violations == 0
+    return compared, excused
+
+
+@settings(
+    max_examples=200,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
+@given(scenarios())
+def test_fixed_matches_float(sc: Scenario) -> None:
+    run_and_compare(sc)
+
+
+def test_excused_decisions_are_rare() -> None:
+    """Over many varied scenarios, nearly every decision is compared (not excused)."""
+    rng = random.Random(12345)
+    compared = excused = releases = 0
+    for _ in range(40):
+        n = 80
+        slips = [
+            [(rng.randrange(n), rng.randrange(5, 40), rng.random(), rng.randrange(4))]
+            for _ in range(6)
+        ]
+        sc = Scenario(
+            n_ticks=n,
+            ppr=100,
+            radii=tuple(rng.uniform(0.40, 0.50) for _ in range(6)),
+            v0=rng.uniform(5.0, 40.0),
+            accels=[rng.uniform(-2.0, 0.5)],
+            slips=slips,
+            clock_offsets=[rng.randrange(1 << 20) for _ in range(6)],
+            count_offsets=[rng.randrange(4096) for _ in range(6)],
+            phases=[rng.random() for _ in range(6)],
+            p_invalid=0.02,
+            gap=None,
+            seed=rng.randrange(2**32),
+        )
+        c, e = run_and_compare(sc)
+        compared += c
+        excused += e
+        releases += sum(1 for row in wheel_speeds(sc) for v in row if v == 0.0)
+    assert compared > 5000
+    assert excused <= 0.01 * (compared + excused)
