@@ -34,3 +34,10 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) build *.egg-info out
+
+# Set up vcan0 on a Linux host whose kernel has the vcan module.
+vcan:
+	@if [ "$$(id -u)" = 0 ]; then S=; else S=sudo; fi; \
+	$$S modprobe vcan && \
+	( ip link show vcan0 >/dev/null 2>&1 || $$S ip link add dev vcan0 type vcan ) && \
+	$$S ip link set up vcan0 && ip -details link show vcan0

@@ -57,9 +57,7 @@ class Scenario:
 @hs.composite
 def scenarios(draw: hs.DrawFn) -> Scenario:
     n = draw(hs.integers(8, 90))
-    slip = hs.tuples(
-        hs.integers(0, n), hs.integers(1, 60), hs.floats(0.0, 1.0), hs.integers(0, 4)
-    )
+    slip = hs.tuples(hs.integers(0, n), hs.integers(1, 60), hs.floats(0.0, 1.0), hs.integers(0, 4))
     clock = hs.one_of(hs.integers(0, CLOCK_MASK), hs.integers(CLOCK_MASK - 400_000, CLOCK_MASK))
     count = hs.one_of(hs.integers(0, 4095), hs.integers(3900, 4095))
     return Scenario(
@@ -73,10 +71,7 @@ def scenarios(draw: hs.DrawFn) -> Scenario:
         count_offsets=[draw(count) for _ in range(6)],
         phases=[draw(hs.floats(0.0, 0.999)) for _ in range(6)],
         p_invalid=draw(hs.sampled_from([0.0, 0.0, 0.05, 0.3])),
-        gap=draw(
-            hs.none()
-            | hs.tuples(hs.integers(0, 5), hs.integers(0, n), hs.integers(1, 14))
-        ),
+        gap=draw(hs.none() | hs.tuples(hs.integers(0, 5), hs.integers(0, n), hs.integers(1, 14))),
         seed=draw(hs.integers(0, 2**32 - 1)),
     )
 
@@ -113,8 +108,11 @@ class Bounds:
         return self.b
 
 
-def run_and_compare(sc: Scenario) -> tuple[int, int]:
-    """Run both cores; assert the documented agreement; return (compared, excused)."""
+def run_and_compare(sc: Scenario) -> tuple[int, int, int]:
+    """Run both cores; assert the documented agreement.
+
+    Returns (decisions compared, decisions excused, compared decisions that were RELEASE).
+    """
     from float_reference import EncoderSim
 
     cal = replace(load_calibration(), pulses_per_rev=sc.ppr, wheel_radius_m=sc.radii)
@@ -130,7 +128,7 @@ def run_and_compare(sc: Scenario) -> tuple[int, int]:
     inp, out = CoreInputs(), CoreOutputs()
     bounds = Bounds()
     edges = ref.bands[1:] + [ref.cutoff]
-    compared = excused = 0
+    compared = excused = releases = 0
     for k in range(1, sc.n_ticks + 1):
         t = k * TICK
         for j in range(6):
@@ -177,9 +175,10 @@ def run_and_compare(sc: Scenario) -> tuple[int, int]:
                 excused += 1
                 continue
             compared += 1
+            releases += fo.modes[bogie] == 3
             assert out.bogie_state[bogie] == fo.modes[bogie], (ctx, bogie)
     assert st.width_violations == 0
-    return compared, excused
+    return compared, excused, releases
 
 
 @settings(
@@ -216,9 +215,10 @@ def test_excused_decisions_are_rare() -> None:
             gap=None,
             seed=rng.randrange(2**32),
         )
-        c, e = run_and_compare(sc)
+        c, e, r = run_and_compare(sc)
         compared += c
         excused += e
-        releases += sum(1 for row in wheel_speeds(sc) for v in row if v == 0.0)
+        releases += r
     assert compared > 5000
+    assert releases > 500  # both decisions were exercised
     assert excused <= 0.01 * (compared + excused)

@@ -83,15 +83,16 @@ def test_bank_constant_speed_for_one_second(drift_ppm, offset_us) -> None:
     assert n_edges == 320
     assert bank.pulse_count[0] == 224
     assert bank.pulse_count[1] == 320  # no offset
-    # Edge 320 at t = 320 pitch / omega = 0.9991705 s of plant time, read on the
+    # Edge 320 at t = 320 pitch / omega = 20.106193 / 20.123 = 0.9991648 s, read on the
     # encoder's clock (rate 1 + drift) to the microsecond below, then wrapped.
     t_edge = n_edges * pitch / omega
-    assert t_edge == pytest.approx(0.99917, abs=1e-5)
+    assert t_edge == pytest.approx(0.9991648, abs=1e-7)
     expected = (math.floor(t_edge * (1.0 + drift_ppm * 1e-6) * 1e6) + offset_us) % 2**20
     assert bank.edge_time_us[0] == expected
     if offset_us == 1_048_000:
-        # (999170 + 20 + 1048000) wraps past 2^20 = 1048576: 998614.
-        assert expected == 998614
+        # 999164.8 us * 1.00002 = 999184.8 -> 999184; + 1048000 wraps past
+        # 2^20 = 1048576: 998608.
+        assert expected == 998608
     assert bank.edge_time_us[1] == math.floor(t_edge * 1e6)
 
 

@@ -153,7 +153,9 @@ def test_timeout_kills_guest_and_leaves_nothing(tmp_path: Path) -> None:
 
 def test_guest_dying_early_is_reported_and_cleaned(tmp_path: Path, capsys) -> None:
     # The command powers the guest off before init can write the exit code.
-    res = uml.run_guest(["sh", "-c", "sync; poweroff -f"], cwd=str(tmp_path), timeout_s=60)
+    res = uml.run_guest(
+        ["sh", "-c", "echo o > /proc/sysrq-trigger; sleep 30"], cwd=str(tmp_path), timeout_s=60
+    )
     assert res.returncode == uml.RC_GUEST_FAILED
     assert "failed before reporting an exit code" in capsys.readouterr().err
     _assert_clean(res)
