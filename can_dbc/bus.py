@@ -51,3 +51,23 @@ def open_bus(args: argparse.Namespace | None = None, **kwargs: Any) -> can.BusAB
             else ""
         )
         raise BusOpenError(f"cannot open CAN bus ({where}): {exc}{hint}") from None
+
+
+def enlarge_receive_buffer(bus: can.BusABC, size: int = 8 << 20) -> int:
+    """Give a SocketCAN bus a large kernel receive buffer, so a slow reader (a
+    recorder, a process inside an emulated guest) queues frames instead of losing
+    them. Returns the buffer size in effect, 0 where the bus has no socket."""
+    import socket as _socket
+
+    sock = getattr(bus, "socket", None)
+    if sock is None:
+        return 0
+    for opt in (getattr(_socket, "SO_RCVBUFFORCE", None), _socket.SO_RCVBUF):
+        if opt is None:
+            continue
+        try:
+            sock.setsockopt(_socket.SOL_SOCKET, opt, size)
+            break
+        except OSError:
+            continue
+    return int(sock.getsockopt(_socket.SOL_SOCKET, _socket.SO_RCVBUF))

@@ -27,7 +27,7 @@ from typing import Any
 import can
 
 from can_dbc import AliveCounterChecker, Codec, FrameError
-from can_dbc.bus import BusOpenError, add_bus_arguments, open_bus
+from can_dbc.bus import BusOpenError, add_bus_arguments, enlarge_receive_buffer, open_bus
 from firmware.board import Board
 from firmware.calibration import CalibrationError, load_calibration
 from firmware.state import N_BOGIES, N_WHEELSETS
@@ -170,6 +170,17 @@ class FirmwareNode:
         stats["overruns"] = overruns
 
 
+def board_filters() -> list[dict[str, int]]:
+    """Kernel-side acceptance filters: the board listens to Sync and the encoders only.
+
+    Frames outside them never reach the process (as a CAN controller's hardware
+    filters would drop them); the in-process checks still count anything odd that
+    matches, e.g. a wrong DLC or a bad CRC on an encoder id."""
+    codec = Codec()
+    ids = [codec.frame_id("Sync")] + [codec.frame_id(n) for n in ENCODER_NAMES]
+    return [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids]
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m firmware", description=__doc__.splitlines()[0])
     add_bus_arguments(p)
@@ -189,7 +200,8 @@ def main(argv: list[str] | None = None) -> int:
             import dataclasses
 
             cal = dataclasses.replace(cal, pulses_per_rev=args.pulses_per_rev)
-        bus = open_bus(args)
+        bus = open_bus(args, can_filters=board_filters())
+        enlarge_receive_buffer(bus)
     except (CalibrationError, BusOpenError) as exc:
         print(f"firmware: error: {exc}", file=sys.stderr)
         return 2

@@ -45,7 +45,6 @@ from firmware.fixed import (
     COUNT_MASK,
     I32_MAX,
     delta_clock,
-    delta_count,
     sat32,
     violations_i32,
     violations_i64,
@@ -111,8 +110,10 @@ def update_wheel(st: CoreState, j: int, count: int, edge: int, sample: int, vali
         st.since_known[j] = 0
         return faults
 
-    dc = delta_count(count, st.prev_count[j])  # pulses, 0..4095
-    ds = delta_clock(sample, st.prev_sample[j])  # us, previous sample -> this sample
+    # fixed.delta_count / fixed.delta_clock, written out: this is the hot path.
+    prev_sample = st.prev_sample[j]
+    dc = (count - st.prev_count[j]) & COUNT_MASK  # pulses, 0..4095
+    ds = (sample - prev_sample) & CLOCK_MASK  # us, previous sample -> this sample
     since_prev = st.since_edge[j]  # int32 us, previous latest edge -> previous sample
     k = st.k_pulse[j]  # int64
     faults = 0
@@ -133,7 +134,7 @@ def update_wheel(st: CoreState, j: int, count: int, edge: int, sample: int, vali
         prod = k
         dt = since
     else:
-        de = delta_clock(edge, st.prev_sample[j])  # us, previous sample -> latest edge
+        de = (edge - prev_sample) & CLOCK_MASK  # us, previous sample -> latest edge
         if de > ds:
             # New pulses whose latest edge is after this sample: contradictory reading.
             return drop_reading(st, j) | INPUT_RANGE

@@ -1,8 +1,10 @@
 """One hardware-in-the-loop run: firmware and plant as separate OS processes on a
 CAN bus, every frame recorded, metrics and plots made from the recorded trace.
 
-The recorder is this process (the DBC's RECORDER node): python-can's Notifier feeds
-a candump `.log` writer and a `.blf` writer. Nothing here assumes vcan: any
+The recorder is this process (the DBC's RECORDER node): a thread drains the bus in
+bursts into python-can's candump `.log` and `.blf` writers. Reading in bursts
+(every 20 ms, whatever has queued in the kernel's enlarged receive buffer) instead
+of waking per frame matters inside the UML guest, where a context switch is dear. Nothing here assumes vcan: any
 python-can interface both child processes can open works (socketcan on vcan0 or
 can0; a real board on slcan replaces the firmware process, see README).
 """
@@ -14,6 +16,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +24,7 @@ from typing import IO, Any
 
 import can
 
-from can_dbc.bus import open_bus
+from can_dbc.bus import enlarge_receive_buffer, open_bus
 from hil.metrics import compute_metrics
 from hil.offline import run as run_offline
 from hil.trace import read_trace
@@ -40,6 +43,8 @@ class HilSettings:
     timeout_s: float = 900.0
     fallback_s: float = 0.2
     plots: bool = True
+    truth_period_s: float | None = None
+    tick_latches_only: bool = False
 
 
 class HilError(RuntimeError):
@@ -69,6 +74,71 @@ def _wait_ready(proc: subprocess.Popen[str], timeout_s: float) -> None:
     raise HilError("firmware process did not report ready within {timeout_s} s")
 
 
+class BurstRecorder(threading.Thread):
+    """Drains a bus every `period_s` into listeners; `stop()` drains once more, then
+    stops the listeners (which flushes and closes writers)."""
+
+    def __init__(self, bus: can.BusABC, listeners: list[can.Listener], period_s: float = 0.02):
+        super().__init__(name="recorder", daemon=True)
+        self.bus = bus
+        self.listeners = listeners
+        self.period_s = period_s
+        self._stopping = threading.Event()
+        self.error: str = ""
+
+    def _drain(self) -> None:
+        while True:
+            msg = self.bus.recv(0.0)
+            if msg is None:
+                return
+            for listener in self.listeners:
+                listener.on_message_received(msg)
+
+    def run(self) -> None:
+        try:
+            while not self._stopping.wait(self.period_s):
+                self._drain()
+            self._drain()
+        except (can.CanError, OSError) as exc:
+            self.error = str(exc)
+
+    def stop(self) -> None:
+        self._stopping.set()
+        self.join(10.0)
+        for listener in self.listeners:
+            listener.stop()
+
+
+class _Activity(can.Listener):
+    """Notes when the recorder last received a frame, to know when it has drained."""
+
+    def __init__(self) -> None:
+        self.last = time.monotonic()
+        self.frames = 0
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self.frames += 1
+        self.last = time.monotonic()
+
+    def wait_idle(self, quiet_s: float, limit_s: float) -> None:
+        end = time.monotonic() + limit_s
+        while time.monotonic() < end and time.monotonic() - self.last < quiet_s:
+            time.sleep(0.05)
+
+
+def _child_scheduling() -> None:  # runs in the child between fork and exec
+    """Inside the UML guest (one emulated CPU, dear context switches) the two nodes
+    run as SCHED_BATCH: a frame sent to the other node then does not preempt the
+    sender mid-burst; and at nice 5, so the recorder (this process, normal policy)
+    wins the CPU whenever frames wait for it and never lets its queue overflow. On a real host nothing is changed."""
+    if os.environ.get("WSP_IN_UML") and hasattr(os, "SCHED_BATCH"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+            os.nice(5)
+        except OSError:
+            pass
+
+
 def _terminate(proc: subprocess.Popen[Any], timeout_s: float = 10.0) -> int:
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)
@@ -94,9 +164,12 @@ def run_hil(st: HilSettings) -> tuple[int, dict[str, Any]]:
         **({"interface": st.interface} if st.interface else {}),
         **({"channel": st.channel} if st.channel else {}),
     )
+    enlarge_receive_buffer(rec_bus)
     log_writer = can.CanutilsLogWriter(str(log_path), channel=st.channel or "can0")
     blf_writer = can.BLFWriter(str(blf_path))
-    notifier = can.Notifier(rec_bus, [log_writer, blf_writer], timeout=0.1)
+    watch = _Activity()
+    notifier = BurstRecorder(rec_bus, [log_writer, blf_writer, watch])
+    notifier.start()
     fw_log: IO[str] = open(out / "firmware.log", "w")  # noqa: SIM115
     plant_log: IO[str] = open(out / "plant.log", "w")  # noqa: SIM115
     fw: subprocess.Popen[str] | None = None
@@ -120,6 +193,7 @@ def run_hil(st: HilSettings) -> tuple[int, dict[str, Any]]:
                 *_bus_args(st),
             ],
             stdout=subprocess.PIPE,
+            preexec_fn=_child_scheduling,
             stderr=fw_log,
             text=True,
             env=env,
@@ -138,9 +212,12 @@ def run_hil(st: HilSettings) -> tuple[int, dict[str, Any]]:
                 str(st.fallback_s),
                 "--stats",
                 str(out / "plant_stats.json"),
+                *(["--truth-period", str(st.truth_period_s)] if st.truth_period_s else []),
+                *(["--tick-latches-only"] if st.tick_latches_only else []),
                 *_bus_args(st),
             ],
             stdout=plant_log,
+            preexec_fn=_child_scheduling,
             stderr=subprocess.STDOUT,
             text=True,
             env=env,
@@ -149,17 +226,15 @@ def run_hil(st: HilSettings) -> tuple[int, dict[str, Any]]:
             rc_plant = plant.wait(st.timeout_s)
         except subprocess.TimeoutExpired:
             rc_plant = 124
-        time.sleep(0.3)  # the last frames reach the recorder
-        rc_fw = _terminate(fw)
+        rc_fw = _terminate(fw)  # its safe-state ValveCommand is the last frame
+        watch.wait_idle(0.5, 60.0)  # the recorder drains what the kernel has queued
     finally:
         for p in (plant, fw):
             if p is not None and p.poll() is None:
                 _terminate(p)
         if fw is not None and fw.stdout is not None:
             fw_log.write(fw.stdout.read() or "")
-        notifier.stop()
-        log_writer.stop()
-        blf_writer.stop()
+        notifier.stop()  # also stops (flushes and closes) both writers
         rec_bus.shutdown()
         fw_log.close()
         plant_log.close()

@@ -128,7 +128,12 @@ class PeakTable:
 def peak_table(
     p: PolachSet, patch: ContactPatch, v_max_mps: float = 45.0, dv_mps: float = 0.25
 ) -> PeakTable:
-    """Tabulate `peak_force` from 0 to v_max every dv (interpolation error < 0.1 %)."""
+    """Tabulate `peak_force` from 0 to v_max every dv.
+
+    Interpolation error < 0.1 % in force above 0.25 m/s; in the first cell (below
+    0.9 km/h, where the WSP is off anyway) the force is within 0.3 % but the creep at
+    the peak moves from 1.0 to 0.28 and is not interpolated well.
+    """
     n = int(round(v_max_mps / dv_mps))
     forces = []
     creeps = []

@@ -59,7 +59,10 @@ class EncoderBank:
 
     def clock_us(self, j: int, t: float) -> int:
         """Encoder j's clock reading at plant time t, wrapped to 20 bits."""
-        return (int(math.floor(t * self.clock_rate[j] * 1e6)) + self.clock_offset_us[j]) % TIME_MOD
+        # Rounded to the ns first, so exact-µs instants do not read 1 µs low through the
+        # binary representation of (1 + drift * 1e-6).
+        ns = round(t * self.clock_rate[j] * 1e9)
+        return (ns // 1000 + self.clock_offset_us[j]) % TIME_MOD
 
     def advance(
         self,

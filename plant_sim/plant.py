@@ -399,11 +399,11 @@ class Plant:
         if self.n == self.n_brake:
             self.x_brake = self.x
         self._step_pneumatics()
-        omega0 = list(self.omega) if not self.ideal else None
         if self.ideal:
             total = self._wheel_forces_ideal()
             omega0 = list(self.omega)
         else:
+            omega0 = list(self.omega)
             total = self._step_wheelsets()
         v = self.v
         res = self.params.resistance

@@ -29,7 +29,7 @@ from typing import Any
 import can
 
 from can_dbc import AliveCounterChecker, Codec, FrameError
-from can_dbc.bus import BusOpenError, add_bus_arguments, open_bus
+from can_dbc.bus import BusOpenError, add_bus_arguments, enlarge_receive_buffer, open_bus
 from plant_sim.errors import PlantInputError
 from plant_sim.params import N_BOGIES, N_WHEELSETS, load_params
 from plant_sim.plant import BAR, Plant
@@ -46,7 +46,13 @@ class PlantNode:
     """The plant on a bus: publishes readings and truth, takes valve commands."""
 
     def __init__(
-        self, bus: can.BusABC, plant: Plant, fallback_s: float = 0.2, command_timeout_s: float = 2.0
+        self,
+        bus: can.BusABC,
+        plant: Plant,
+        fallback_s: float = 0.2,
+        command_timeout_s: float = 2.0,
+        truth_period_s: float | None = None,
+        all_latches: bool = True,
     ) -> None:
         self.bus = bus
         self.plant = plant
@@ -56,7 +62,11 @@ class PlantNode:
         h = plant.h
         self.n_tick = int(round(TICK_S / h))
         self.n_latency = int(round(plant.scenario.run.valve_latency_s / h))
-        self.n_record = int(round(plant.scenario.run.record_period_s / h))
+        truth = plant.scenario.run.record_period_s if truth_period_s is None else truth_period_s
+        self.n_record = max(1, int(round(truth / h)))
+        # Lockstep without all_latches: only the latch the board reads at each Sync is
+        # sent (the intermediate ones would be overwritten unread in its buffer).
+        self.n_publish = plant.n_sample if all_latches else self.n_tick
         self.n_fallback = max(1, int(round(fallback_s / h)))
         self.command_timeout_s = command_timeout_s
         self.pending: deque[tuple[int, list[int], list[int]]] = deque()
@@ -177,7 +187,7 @@ class PlantNode:
         p = self.plant
         self._apply_due()
         p.step()
-        if p.n % p.n_sample == 0:
+        if p.n % self.n_publish == 0:
             self.publish_encoders()
         if p.n % self.n_record == 0 or p.done:
             self.publish_truth()
@@ -239,6 +249,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--fallback", type=float, default=0.2, help="valve fallback time [s]")
     p.add_argument("--command-timeout", type=float, default=2.0, help="lockstep wait [s]")
+    p.add_argument(
+        "--truth-period",
+        type=float,
+        help="truth frame period [s] (default: the scenario's record period)",
+    )
+    p.add_argument(
+        "--tick-latches-only",
+        action="store_true",
+        help="lockstep: send only the encoder latch read at each Sync, not every sample",
+    )
     p.add_argument("--stats", type=Path, help="write run statistics (JSON) here at exit")
     return p
 
@@ -248,11 +268,28 @@ def main(argv: list[str] | None = None) -> int:
     try:
         sc = load_scenario(args.scenario)
         params = load_params(args.params or sc.wagon)
-        bus = open_bus(args)
+        codec = Codec()
+        bus = open_bus(
+            args,
+            can_filters=[
+                {"can_id": codec.frame_id("ValveCommand"), "can_mask": 0x7FF, "extended": False}
+            ],
+        )
+        enlarge_receive_buffer(bus)
     except (PlantInputError, BusOpenError) as exc:
         print(f"plant_sim: error: {exc}", file=sys.stderr)
         return 2
-    node = PlantNode(bus, Plant(params, sc), args.fallback, args.command_timeout)
+    if args.tick_latches_only and args.mode != "lockstep":
+        print("plant_sim: error: --tick-latches-only needs --mode lockstep", file=sys.stderr)
+        return 2
+    node = PlantNode(
+        bus,
+        Plant(params, sc),
+        args.fallback,
+        args.command_timeout,
+        truth_period_s=args.truth_period,
+        all_latches=not args.tick_latches_only,
+    )
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
         node.stop = True

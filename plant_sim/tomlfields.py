@@ -97,5 +97,5 @@ def from_table(cls: type[T], table: dict[str, Any], where: str, error: type[Valu
     try:
         obj = cls(**kwargs)
     except ValueError as exc:
-        raise error(f"{where}: {exc}") from None
+        raise error(f"{where}: {exc}" if where else str(exc)) from None
     return obj

@@ -109,7 +109,6 @@ def test_step_and_callees_build_nothing() -> None:
         "firmware.slide_logic.bogie_decision",
         "firmware.fixed.sat32",
         "firmware.fixed.div_trunc",
-        "firmware.fixed.delta_count",
         "firmware.fixed.delta_clock",
         "firmware.fixed.violations_i32",
         "firmware.fixed.violations_i64",

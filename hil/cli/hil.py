@@ -22,6 +22,12 @@ def add_subparser(sub: Any) -> None:
     p.add_argument("--timeout", type=float, default=900.0, help="give up after this [s]")
     p.add_argument("--fallback", type=float, default=0.2, help="plant valve fallback [s]")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--truth-period", type=float, help="plant truth frame period [s]")
+    p.add_argument(
+        "--tick-latches-only",
+        action="store_true",
+        help="lockstep: the plant sends only the encoder latch the board reads at each Sync",
+    )
     p.set_defaults(func=main)
 
 
@@ -51,6 +57,10 @@ def guest_argv(args: argparse.Namespace) -> list[str]:
     ]
     if args.no_plots:
         argv.append("--no-plots")
+    if args.truth_period:
+        argv += ["--truth-period", str(args.truth_period)]
+    if args.tick_latches_only:
+        argv.append("--tick-latches-only")
     return argv
 
 
@@ -96,6 +106,8 @@ def main(args: argparse.Namespace) -> int:
             timeout_s=args.timeout,
             fallback_s=args.fallback,
             plots=not args.no_plots,
+            truth_period_s=args.truth_period,
+            tick_latches_only=args.tick_latches_only,
         )
     )
     _print_summary(metrics)

@@ -1,0 +1,73 @@
+"""Whole braking runs through hil.offline.run: convergence in the time step and the
+acceptance facts of the plant (no WSP on degraded and dry rail, the ideal limit)."""
+
+from __future__ import annotations
+
+from functools import cache
+from typing import Any
+
+import pytest
+
+from hil.metrics import compute_metrics
+from hil.offline import RunResult, run
+from plant_sim.params import load_params
+from plant_sim.scenario import list_scenarios, load_scenario
+
+
+@cache
+def _run(name: str, ideal: bool, time_step_s: float = 0.01) -> RunResult:
+    sc = load_scenario(name, time_step_s=time_step_s)
+    return run(load_params(sc.wagon), sc, None, ideal=ideal)
+
+
+def _metrics_off(name: str) -> dict[str, Any]:
+    off = _run(name, False)
+    ideal = _run(name, True)
+    return compute_metrics(off.series, ideal.series.stopping_distance_m)
+
+
+@pytest.mark.parametrize("name", ["paper-degraded-loaded", "paper-dry-loaded"])
+@pytest.mark.parametrize("ideal", [False, True], ids=["off", "ideal"])
+def test_stopping_distance_converges_in_time_step(name, ideal) -> None:
+    coarse = _run(name, ideal, 0.01)
+    fine = _run(name, ideal, 0.005)
+    assert coarse.series.stopped and fine.series.stopped
+    d1 = coarse.series.stopping_distance_m
+    d2 = fine.series.stopping_distance_m
+    assert abs(d2 - d1) / d2 < 0.005
+    t1 = coarse.plant.t_stop
+    t2 = fine.plant.t_stop
+    assert abs(t2 - t1) / t2 < 0.005
+
+
+def test_no_wsp_on_degraded_rail_locks_the_wheels() -> None:
+    m = _metrics_off("paper-degraded-loaded")
+    # The brake command is at 1 s; the cylinders reach 3.4 bar ~4 s later.
+    assert m["first_lock_s"] is not None and 0.0 < m["first_lock_s"] < 5.0
+    # Locked for most of the stop.
+    assert m["locked_time_s"] > 0.6 * m["stopping_time_s"]
+    assert m["adhesion_utilisation"] < 0.7
+    assert m["stopping_distance_m"] > 1.4 * m["ideal_stopping_distance_m"]
+    assert min(m["max_creep"]) > 0.9  # every wheelset ended up sliding
+    assert m["valve_cycles"] == [0, 0, 0]
+
+
+def test_no_wsp_on_dry_rail_is_near_the_limit() -> None:
+    m = _metrics_off("paper-dry-loaded")
+    assert m["locked_time_s"] == 0.0
+    assert m["first_lock_s"] is None
+    assert m["adhesion_utilisation"] > 0.95
+    assert max(m["max_creep"]) < 0.05
+    # About 1 m/s^2 from 100 km/h (27.8 m/s): 27.8^2 / 2 / 0.98 ~ 394 m plus the fill.
+    assert 380.0 < m["stopping_distance_m"] < 500.0
+
+
+@pytest.mark.parametrize("name", list_scenarios())
+def test_ideal_is_never_longer_than_off(name) -> None:
+    ideal = _run(name, True)
+    off = _run(name, False)
+    assert ideal.series.stopped and off.series.stopped
+    assert ideal.series.stopping_distance_m <= off.series.stopping_distance_m
+    # The reference is the same brake demand: it cannot beat demand-limited braking,
+    # nor brake with no pressure: it needs a real distance.
+    assert ideal.series.stopping_distance_m > 100.0
