@@ -4,9 +4,10 @@ CAN bus, every frame recorded, metrics and plots made from the recorded trace.
 The recorder is this process (the DBC's RECORDER node): a thread drains the bus in
 bursts into python-can's candump `.log` and `.blf` writers. Reading in bursts
 (every 20 ms, whatever has queued in the kernel's enlarged receive buffer) instead
-of waking per frame matters inside the UML guest, where a context switch is dear. Nothing here assumes vcan: any
-python-can interface both child processes can open works (socketcan on vcan0 or
-can0; a real board on slcan replaces the firmware process, see README).
+of waking per frame matters inside the UML guest, where a context switch is dear.
+Nothing here assumes vcan: any python-can interface both child processes can open
+works (socketcan on vcan0 or can0; a real board on slcan replaces the firmware
+process, see README).
 """
 
 from __future__ import annotations
@@ -130,7 +131,8 @@ def _child_scheduling() -> None:  # runs in the child between fork and exec
     """Inside the UML guest (one emulated CPU, dear context switches) the two nodes
     run as SCHED_BATCH: a frame sent to the other node then does not preempt the
     sender mid-burst; and at nice 5, so the recorder (this process, normal policy)
-    wins the CPU whenever frames wait for it and never lets its queue overflow. On a real host nothing is changed."""
+    wins the CPU whenever frames wait for it and never lets its queue overflow.
+    On a real host nothing is changed."""
     if os.environ.get("WSP_IN_UML") and hasattr(os, "SCHED_BATCH"):
         try:
             os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))

@@ -9,8 +9,10 @@ A file that is not a trace raises TraceError naming the file and the frame.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import can
 import numpy as np
@@ -70,7 +72,7 @@ class TraceRun:
         return s
 
 
-def _open_reader(path: Path) -> can.LogReader:
+def _open_reader(path: Path) -> Any:
     if not path.exists():
         raise TraceError(f"{path}: no such file")
     try:
@@ -84,11 +86,11 @@ def _open_reader(path: Path) -> can.LogReader:
         raise TraceError(f"{path}: cannot open as a trace: {exc}") from None
 
 
-def iter_frames(path: Path):  # type: ignore[no-untyped-def]
+def iter_frames(path: Path) -> Iterator[can.Message]:
     """Yield the frames of a trace; a reader failure becomes TraceError naming the frame."""
     reader = _open_reader(path)
     n = 0
-    it = iter(reader)
+    it: Iterator[can.Message] = iter(reader)
     while True:
         try:
             msg = next(it)
