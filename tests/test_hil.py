@@ -1,0 +1,169 @@
+"""HIL over a real SocketCAN vcan0: firmware and plant as separate processes.
+
+Uses the host's vcan0 when it has one; otherwise boots the User-Mode Linux guest
+(hil/uml.py), which has a real vcan0. When neither can be had these tests FAIL:
+a HIL check that did not run is not a pass.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import can
+import pytest
+
+from can_dbc import Codec
+from hil.cli.sim import simulate
+from hil.offline import run
+from hil.paper_controller import PaperController
+from hil.trace import read_trace
+from hil.vcan import host_has_vcan
+from plant_sim.params import load_params
+from plant_sim.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+DRIVER = ROOT / "tests" / "hil_driver.py"
+
+
+@pytest.fixture(scope="module")
+def hil_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Run every HIL case once (one guest boot) and return the output folder."""
+    out = tmp_path_factory.mktemp("hil")
+    argv = [sys.executable, str(DRIVER), str(out)]
+    if host_has_vcan("vcan0"):
+        rc = subprocess.run(argv, cwd=ROOT, check=False, timeout=900).returncode
+    else:
+        from hil.uml import run_in_guest
+
+        rc = run_in_guest(argv, cwd=str(ROOT), timeout_s=900, log_path=str(out / "guest.log"))
+    guest_log = out / "guest.log"
+    tail = guest_log.read_text()[-3000:] if guest_log.exists() else ""
+    assert rc == 0, f"no vcan0 could be had, or the HIL driver failed (status {rc}):\n{tail}"
+    status = json.loads((out / "status.json").read_text())
+    assert set(status) == {"paper_lockstep", "off_lockstep", "dry_full_lockstep", "dry_realtime"}
+    return out
+
+
+def _status(out: Path, name: str) -> int:
+    return int(json.loads((out / "status.json").read_text())[name])
+
+
+def _metrics(out: Path, name: str) -> dict:
+    return json.loads((out / name / "metrics.json").read_text())
+
+
+def _offline_ticks(scenario: str, controller: str) -> tuple[list[tuple], float]:
+    sc = load_scenario(scenario)
+    params = load_params(sc.wagon)
+    if controller == "paper":
+        ctl = PaperController.from_scenario(sc)
+        ctl.log = []
+        res = run(params, sc, ctl)
+        ticks = [(row[25:28], row[28:31]) for row in ctl.log]  # k, 4 x 6 inputs, no[3], nc[3]
+        return ticks, res.series.stopping_distance_m
+    res = run(params, sc, None)
+    return [((0, 0, 0), (0, 0, 0))] * res.ticks, res.series.stopping_distance_m
+
+
+@pytest.mark.parametrize("name,controller", [("paper_lockstep", "paper"), ("off_lockstep", "off")])
+def test_lockstep_hil_equals_in_process_sim(hil_out: Path, name: str, controller: str) -> None:
+    assert _status(hil_out, name) == 0
+    trace = read_trace(hil_out / name / "trace.log")
+    expected, distance = _offline_ticks("paper-degraded-loaded", controller)
+    answered = [vc for vc in trace.valve_commands][: len(expected)]
+    got = [(vc.no, vc.nc) for vc in answered]
+    assert [vc.tick for vc in answered] == list(range(len(expected)))
+    first_diff = next((k for k, (a, b) in enumerate(zip(got, expected)) if a != b), None)
+    assert first_diff is None, (
+        f"tick {first_diff}: HIL {got[first_diff]} != sim {expected[first_diff]}"
+    )
+    assert len(got) == len(expected)
+    m = _metrics(hil_out, name)
+    assert m["stopped"] is True
+    assert abs(m["stopping_distance_m"] - distance) <= 0.0015  # the Stop frame's 1 mm LSB
+    assert m["firmware_exit"] == 0 and m["plant_exit"] == 0
+
+
+def test_paper_hil_does_not_lock_and_releases(hil_out: Path) -> None:
+    m = _metrics(hil_out, "paper_lockstep")
+    off = _metrics(hil_out, "off_lockstep")
+    assert m["locked_time_s"] == 0.0
+    assert off["locked_time_s"] > 30.0
+    assert all(c > 0 for c in m["valve_cycles"])
+    assert m["stopping_distance_m"] < off["stopping_distance_m"]
+    for png in ("fig08_adhesion.png", "fig09_speeds.png", "fig11_pressures.png"):
+        assert (hil_out / "paper_lockstep" / "plots" / png).stat().st_size > 10_000
+
+
+def test_every_frame_is_recorded_in_both_formats(hil_out: Path) -> None:
+    run_dir = hil_out / "dry_full_lockstep"
+    assert _status(hil_out, "dry_full_lockstep") == 0
+    log = list(can.LogReader(str(run_dir / "trace.log")))
+    blf = list(can.LogReader(str(run_dir / "trace.blf")))
+    assert len(log) == len(blf) > 1000
+    assert [(m.arbitration_id, bytes(m.data)) for m in log] == [
+        (m.arbitration_id, bytes(m.data)) for m in blf
+    ]
+    codec = Codec()
+    ids = [m.arbitration_id for m in log]
+    syncs = ids.count(codec.frame_id("Sync"))
+    stats = json.loads((run_dir / "plant_stats.json").read_text())
+    ticks = round(stats["sim_time_s"] / 0.1 + 0.4999)
+    assert syncs == ticks
+    # every encoder sample (10 ms) of every wheelset, plus the power-up latch
+    steps = round(stats["sim_time_s"] / 0.01)
+    for j in range(6):
+        assert ids.count(codec.frame_id(f"EncoderReading{j + 1}")) == steps + 1
+    # one answer per Sync plus the safe-state command sent at SIGTERM
+    assert ids.count(codec.frame_id("ValveCommand")) == syncs + 1
+    assert ids.count(codec.frame_id("PlantTruthStop")) == 1
+
+
+def test_firmware_ends_with_valves_de_energised(hil_out: Path) -> None:
+    for name in ("paper_lockstep", "dry_realtime"):
+        trace = read_trace(hil_out / name / "trace.log")
+        last = trace.valve_commands[-1]
+        assert last.no == (0, 0, 0) and last.nc == (0, 0, 0)
+        assert _metrics(hil_out, name)["firmware_exit"] == 0
+
+
+def test_realtime_run_keeps_its_deadlines(hil_out: Path) -> None:
+    assert _status(hil_out, "dry_realtime") == 0
+    m = _metrics(hil_out, "dry_realtime")
+    assert m["stopped"] is True and m["locked_time_s"] == 0.0
+    assert m["valve_cycles"] == [0, 0, 0]  # dry rail: the WSP never releases
+    fw = json.loads((hil_out / "dry_realtime" / "firmware_stats.json").read_text())
+    jitter = sorted(fw["jitter_us"])
+    plant_stats = json.loads((hil_out / "dry_realtime" / "plant_stats.json").read_text())
+    # ticked at 10 Hz through the whole run (absolute deadlines: ticks skipped as
+    # overruns still count in the schedule); jitter figures belong to bench/bench_hil.py
+    assert len(jitter) + fw["overruns"] >= 10 * plant_stats["sim_time_s"] - 2
+    plant = json.loads((hil_out / "dry_realtime" / "plant_stats.json").read_text())
+    assert plant["wall_time_s"] >= 0.9 * plant["sim_time_s"]  # paced to the wall clock
+    # against the in-process simulation: same stop within the real-time slack
+    sc = load_scenario("dry-loaded-30")
+    _, sim = simulate(sc, load_params(sc.wagon), "paper")
+    assert (
+        abs(m["stopping_distance_m"] - sim["stopping_distance_m"])
+        < 0.02 * sim["stopping_distance_m"]
+    )
+
+
+def test_wsp_hil_without_vcan_says_how_to_get_one(tmp_path: Path) -> None:
+    if host_has_vcan("vcan0"):
+        channel = "vcan-none-such"
+    else:
+        channel = "vcan0"
+    env = dict(os.environ)
+    proc = subprocess.run(
+        [sys.executable, "-m", "hil.cli", "hil", "--scenario", "dry-loaded-30",
+         "--channel", channel, "--out", str(tmp_path / "x")],
+        cwd=ROOT, capture_output=True, text=True, env=env, check=False,
+    )  # fmt: skip
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert "--uml" in proc.stderr and channel in proc.stderr
