@@ -77,7 +77,8 @@ def test_lockstep_hil_equals_in_process_sim(hil_out: Path, name: str, controller
     answered = [vc for vc in trace.valve_commands][: len(expected)]
     got = [(vc.no, vc.nc) for vc in answered]
     assert [vc.tick for vc in answered] == list(range(len(expected)))
-    first_diff = next((k for k, (a, b) in enumerate(zip(got, expected)) if a != b), None)
+    pairs = zip(got, expected, strict=False)
+    first_diff = next((k for k, (a, b) in enumerate(pairs) if a != b), None)
     assert first_diff is None, (
         f"tick {first_diff}: HIL {got[first_diff]} != sim {expected[first_diff]}"
     )
