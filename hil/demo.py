@@ -9,6 +9,7 @@ run hardware-in-the-loop with both valve controllers and compared too.
 from __future__ import annotations
 
 import json
+import subprocess
 import sys
 from pathlib import Path
 
@@ -49,10 +50,41 @@ def run_offline(out: Path) -> dict[str, dict[str, object]]:
     return results
 
 
+HIL_OPTIONS = ["--tick-latches-only", "--truth-period", "0.1"]
+
+
+def run_hil_pair(out: Path) -> dict[str, dict[str, object]]:
+    """The same case as a lockstep HIL run over vcan0, with both valve controllers."""
+    from hil.vcan import host_has_vcan
+
+    use_uml = not host_has_vcan("vcan0")
+    where = "in the User-Mode Linux guest's vcan0" if use_uml else "on the host's vcan0"
+    print(f"\nhardware-in-the-loop, lockstep, {where}:", flush=True)
+    results: dict[str, dict[str, object]] = {}
+    for controller in ("off", "paper"):
+        run_dir = out / f"hil_{controller}"
+        argv = [sys.executable, "-m", "hil.cli", "hil", "--scenario", SCENARIO,
+                "--controller", controller, "--mode", "lockstep", "--out", str(run_dir),
+                *HIL_OPTIONS]  # fmt: skip
+        if use_uml:
+            argv.append("--uml")
+        rc = subprocess.run(argv, stdout=subprocess.DEVNULL, check=False).returncode
+        metrics_path = run_dir / "metrics.json"
+        if rc != 0 or not metrics_path.exists():
+            print(f"HIL run with {controller} failed (status {rc}); see {run_dir}/")
+            continue
+        results[f"hil {controller}"] = json.loads(metrics_path.read_text())
+    return results
+
+
 def main() -> int:
     out = Path("out/demo")
-    run_offline(out)
-    return 0
+    offline = run_offline(out)
+    hil = run_hil_pair(out)
+    if hil:
+        print(format_table({"sim paper": offline["paper"], **hil}))
+        print(f"HIL traces (.log, .blf), metrics and figures in {out}/hil_off, {out}/hil_paper")
+    return 0 if len(hil) == 2 else 1
 
 
 if __name__ == "__main__":
