@@ -81,6 +81,10 @@ class Plant:
         self.v_reg = params.contact.creep_regularisation_speed_mps
         self.stretches = scenario.adhesion.stretches()
         self.polach = {c: params.polach(c) for c in ("dry", "degraded")}
+        # one rail condition everywhere: skip the per-wheelset track lookup
+        self._single_polach = (
+            self.polach[self.stretches[0].condition] if len(self.stretches) == 1 else None
+        )
         self.peaks: dict[str, PeakTable] = {}
         if ideal:
             self.peaks = {c: peak_table(p, self.patch) for c, p in self.polach.items()}
@@ -335,14 +339,18 @@ class Plant:
         inertia = self.inertia
         c2 = 4.0 / math.pi * n_w  # two wheels: 2 * (2/pi) * N
         total = 0.0
+        rt, p_atm = self.rt, self.p_atm
+        p_cyl = [
+            max(0.0, m * rt / vol - p_atm) for m, vol in zip(self.m_cyl, self.v_cyl, strict=True)
+        ]
+        hj = h / inertia
+        omega = self.omega
         for j in range(N_WHEELSETS):
-            p = self.polach[self.condition_at(j)]
+            p = self._single_polach or self.polach[self.condition_at(j)]
             mu0, pa, pb, ka, ks = p.mu0, p.a, p.b_s_per_m, p.k_a, p.k_s
             r = self.radius[j]
-            w = self.omega[j]
-            b = BOGIE_OF_WHEELSET[j]
-            t_b = self.i_tot[j] * max(0.0, self.m_cyl[b] * self.rt / self.v_cyl[b] - self.p_atm)
-            hj = h / inertia
+            w = omega[j]
+            t_b = self.i_tot[j] * p_cyl[BOGIE_OF_WHEELSET[j]]
             lo, hi = 0.0, w + hj * 2.7 * n_w * 2.0 * mu0 * r + 1e-9
             # predictor: explicit step with the previous force, kept inside the bracket
             x = w + hj * (self.force[j] * r - t_b)
@@ -425,13 +433,17 @@ class Plant:
             for j in range(N_WHEELSETS):
                 self.omega[j] = self.v * (1.0 - self.creep[j]) / self.radius[j]
         enc = self.encoders
+        pitch = enc.pitch_rad
+        theta = self.theta
+        omega = self.omega
         for j in range(N_WHEELSETS):
             w0 = omega0[j]
-            w1 = self.omega[j]
-            th0 = self.theta[j]
+            w1 = omega[j]
+            th0 = theta[j]
             th1 = th0 + 0.5 * (w0 + w1) * h
-            self.theta[j] = th1
-            enc.advance(j, th0, th1, w0, w1, t0, h)
+            theta[j] = th1
+            if th1 // pitch > enc.pulses[j]:  # an edge in this step (cheap test first)
+                enc.advance(j, th0, th1, w0, w1, t0, h)
         self.n += 1
         self.t = self.n * h
         if self.n % self.n_sample == 0:

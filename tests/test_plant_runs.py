@@ -69,5 +69,7 @@ def test_ideal_is_never_longer_than_off(name) -> None:
     assert ideal.series.stopped and off.series.stopped
     assert ideal.series.stopping_distance_m <= off.series.stopping_distance_m
     # The reference is the same brake demand: it cannot beat demand-limited braking,
-    # nor brake with no pressure: it needs a real distance.
-    assert ideal.series.stopping_distance_m > 100.0
+    # nor brake with no pressure. At most ~1 m/s^2 (10 % of the weight, plus
+    # resistance) from v0 after the ~1 s MBP/fill lag: d > v0^2 / (2 * 1.05).
+    v0 = load_scenario(name).initial_speed_mps
+    assert ideal.series.stopping_distance_m > v0 * v0 / (2 * 1.05)
