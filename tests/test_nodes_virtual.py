@@ -1,0 +1,153 @@
+"""The firmware and plant nodes on python-can's in-process `virtual` bus.
+
+The same nodes run as real processes over vcan0 in tests/test_hil.py; here they
+run in threads of this process, which tests the bus-facing logic (checks, counters,
+fallback, lockstep) without any kernel CAN.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from can_dbc import Codec
+from firmware.board import Board
+from firmware.process import FirmwareNode
+from hil.offline import run
+from hil.paper_controller import PaperController, calibration_for
+from plant_sim.params import load_params
+from plant_sim.plant import Plant
+from plant_sim.process import PlantNode
+from plant_sim.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture
+def buses(request: pytest.FixtureRequest):  # type: ignore[no-untyped-def]
+    channel = f"wsp-test-{request.node.name}"
+    opened = [can.Bus(interface="virtual", channel=channel) for _ in range(3)]
+    yield opened
+    for b in opened:
+        b.shutdown()
+
+
+def test_lockstep_nodes_on_virtual_bus_match_in_process_sim(buses) -> None:  # type: ignore[no-untyped-def]
+    sc = load_scenario("dry-loaded-30")
+    params = load_params(sc.wagon)
+    fw = FirmwareNode(buses[0], Board(calibration_for(sc)), "paper")
+    thread = threading.Thread(target=fw.run_lockstep, daemon=True)
+    thread.start()
+    node = PlantNode(buses[1], Plant(params, sc))
+    node.run_lockstep()
+    fw.stop = True
+    thread.join(5)
+    assert not thread.is_alive()
+    assert node.missed_commands == 0 and node.rejected == {} and fw.rejected == {}
+    ref = run(params, sc, PaperController.from_scenario(sc))
+    assert node.plant.stopped
+    assert node.plant.distance_since_brake == ref.series.stopping_distance_m
+    assert fw.ticks == ref.ticks
+
+
+def _encoder_frame(codec: Codec, counter: int, count: int = 10) -> can.Message:
+    return codec.make_message(
+        "EncoderReading1",
+        {"PulseCount": count, "EdgeTime": 1000, "SampleTime": 2000},
+        counter=counter,
+        scaling=False,
+    )
+
+
+def test_firmware_counts_and_ignores_bad_frames(buses) -> None:  # type: ignore[no-untyped-def]
+    sc = load_scenario("dry-loaded-30")
+    fw = FirmwareNode(buses[0], Board(calibration_for(sc)), "paper")
+    codec = Codec()
+    good = _encoder_frame(codec, 0)
+    fw.handle(good)
+    assert fw.board.count[0] == 10 and fw.board.fresh[0] == 1
+    fw.board.fresh[0] = 0
+    bad_crc = _encoder_frame(codec, 1, count=99)
+    bad_crc.data[0] ^= 0x01
+    short = can.Message(
+        arbitration_id=good.arbitration_id, data=good.data[:7], is_extended_id=False
+    )
+    extended = can.Message(arbitration_id=0x101, data=good.data, is_extended_id=True)
+    remote = can.Message(arbitration_id=0x101, is_remote_frame=True, is_extended_id=False)
+    error = can.Message(arbitration_id=0x101, is_error_frame=True, is_extended_id=False)
+    unknown = can.Message(arbitration_id=0x7AB, data=bytes(8), is_extended_id=False)
+    repeated = _encoder_frame(codec, 0, count=55)  # same alive counter as `good`
+    for msg in (bad_crc, short, extended, remote, error, unknown, repeated):
+        assert fw.handle(msg) is None
+    assert fw.board.count[0] == 10 and fw.board.fresh[0] == 0  # none reached the board
+    assert fw.rejected == {
+        "CrcError": 1,
+        "FrameLengthError": 1,
+        "FrameFormatError": 3,
+        "UnknownFrameError": 1,
+        "counter_repeated": 1,
+    }
+
+
+def test_plant_valves_fall_back_to_fill_without_commands(buses) -> None:  # type: ignore[no-untyped-def]
+    sc = load_scenario("paper-degraded-loaded")
+    node = PlantNode(buses[1], Plant(load_params(sc.wagon), sc), fallback_s=0.2)
+    node._accept([1, 1, 1], [1, 1, 1])  # one release command, then silence
+    released_at = None
+    for _ in range(100):
+        node._advance()
+        if released_at is None and all(node.plant.w_nc):
+            released_at = node.plant.n
+        if released_at is not None and not any(node.plant.w_no + node.plant.w_nc):
+            break
+    assert released_at is not None
+    # de-energised within the fallback time (0.2 s = 20 steps) after the last command
+    assert node.plant.n - released_at <= 20 + 1
+    assert node.fallbacks == 1
+
+
+def test_firmware_process_sigterm_sends_safe_state_and_exits_0() -> None:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "firmware", "--interface", "virtual", "--channel", "solo"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        assert "ready" in proc.stdout.readline()
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    assert "valves de-energised" in out
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    "argv,needle",
+    [
+        (["-m", "firmware", "--calibration", "/nonexistent.toml"], "nonexistent.toml"),
+        (["-m", "plant_sim", "--scenario", "no-such-scenario"], "no-such-scenario"),
+        (["-m", "firmware", "--interface", "no-such-interface"], "no-such-interface"),
+    ],
+)
+def test_processes_reject_bad_arguments_cleanly(argv: list[str], needle: str) -> None:
+    proc = subprocess.run(
+        [sys.executable, *argv], cwd=ROOT, capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode == 2
+    assert needle in proc.stderr and "error" in proc.stderr
+    assert "Traceback" not in proc.stderr
