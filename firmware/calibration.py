@@ -60,6 +60,18 @@ class Calibration:
     """km/h, lower edge of each v_est band, first 0, increasing. Source: Table 2."""
     creep_threshold_pct: tuple[float, ...]
     """%, reference creep per band (release above it). Source: Table 2."""
+    safety_timer_s: float = 5.0
+    """s, longest time a bogie's valve pair may stay out of fill without a break; then
+    that bogie's WSP is inhibited until standstill. Source: WABCO's "standard" 5 s
+    (notes/physics.md); see default.toml."""
+    wheel_accel_max_mps2: float = 60.0
+    """m/s^2, largest change of a wheelset's peripheral speed per second that is
+    physically possible; a larger jump between two ticks marks the encoder faulty."""
+    zero_speed_kmh: float = 1.8
+    """km/h, a wheelset below this speed "reads zero"."""
+    zero_time_s: float = 2.0
+    """s, longest a wheelset may read zero while v_est is above the cut-off (longer than
+    a slide under WSP can last); then the encoder is judged faulty."""
 
 
 # (section, key, kind, low, high, hint).  kind: "int", "float", "floats".
@@ -71,6 +83,10 @@ _FIELDS: tuple[tuple[str, str, str, float, float, str], ...] = (
     ("logic", "cutoff_speed_kmh", "float", 0.0, 50.0, "a speed in km/h, e.g. 3.0"),
     ("logic", "band_lower_kmh", "floats", 0.0, 400.0, "increasing km/h edges starting at 0"),
     ("logic", "creep_threshold_pct", "floats", 0.01, 50.0, "percent creep per band, e.g. 1.0"),
+    ("safety", "safety_timer_s", "float", 0.5, 20.0, "a time in seconds, e.g. 5.0"),
+    ("safety", "wheel_accel_max_mps2", "float", 5.0, 1000.0, "an acceleration, e.g. 60.0"),
+    ("safety", "zero_speed_kmh", "float", 0.1, 20.0, "a speed in km/h, e.g. 1.8"),
+    ("safety", "zero_time_s", "float", 0.2, 20.0, "a time in seconds, e.g. 2.0"),
 )
 
 
@@ -181,6 +197,10 @@ def calibration_from_mapping(data: dict[str, Any], source: str = "<mapping>") ->
         cutoff_speed_kmh=values["cutoff_speed_kmh"],
         band_lower_kmh=bands,
         creep_threshold_pct=thresholds,
+        safety_timer_s=values["safety_timer_s"],
+        wheel_accel_max_mps2=values["wheel_accel_max_mps2"],
+        zero_speed_kmh=values["zero_speed_kmh"],
+        zero_time_s=values["zero_time_s"],
     )
 
 

@@ -14,10 +14,17 @@ FILL on every bogie: on the first tick after reset there is no speed at all, and
 rolling wheels the first measured speed comes on the third tick (firmware.wheel_speed
 explains why the first interval after a seed is not trusted).
 
+Safety (firmware.safety): readings are checked for plausibility per wheelset (stale,
+speed jump, zero while moving); a wheelset that is unusable on a tick or judged faulty
+is left out of v_est and its bogie is passive (OFF, valves de-energised) on that tick;
+a bogie's valve pair out of fill for ``safety_timer_s`` without a break inhibits that
+bogie until standstill.  When every input is lost every bogie is passive.  Every fault
+has a bit (firmware.faults) and a counter (``CoreState.fault_count``).
+
 What it cannot do: it knows time only from the encoder clocks and its own tick count
 (dt of eq 16 is the nominal period, whatever the real spacing of the calls); it does
-not latch faults, run safety timers or watch its own timing: those belong to the
-safety issue and the process around the core.
+not watch its own timing (the process around it does; the valve drivers fall back to
+fill when its commands stop).
 """
 
 from __future__ import annotations
@@ -26,11 +33,19 @@ import math
 from typing import TYPE_CHECKING
 
 from firmware.estimator import estimate, extrapolate
-from firmware.faults import NO_VALID_WHEEL, NOT_READY, WIDTH_VIOLATION
+from firmware.faults import (
+    N_FAULT_BITS,
+    NO_VALID_WHEEL,
+    NOT_READY,
+    WHEEL_INVALID_0,
+    WIDTH_VIOLATION,
+)
 from firmware.fixed import CLOCK_MOD, I32_MAX, Q16_ONE, U16_MASK, US_PER_S, to_fixed, violations_i32
+from firmware.safety import bogie_faults, bogie_guard, check_wheel, standstill_reset
 from firmware.slide_logic import (
     BOGIE_FILL,
     BOGIE_HOLD,
+    BOGIE_OFF,
     BOGIE_RELEASE,
     bogie_decision,
     creep_q16,
@@ -46,6 +61,7 @@ __all__ = ["CoreInputs", "CoreOutputs", "CoreState", "init", "reset", "step"]
 
 KMH_PER_MPS = 3.6
 WIDTH_VIOLATIONS_MAX = 0xFFFFFFFF  # uint32 saturation
+FAULT_COUNT_MAX = 0xFFFF  # uint16 saturation of fault_count
 
 
 def init(calibration: Calibration, debug: bool = False) -> CoreState:
@@ -70,6 +86,12 @@ def init(calibration: Calibration, debug: bool = False) -> CoreState:
     st.band_lower = [to_fixed(b / KMH_PER_MPS, q) for b in cal.band_lower_kmh]
     st.threshold = [to_fixed(p / 100.0, q) for p in cal.creep_threshold_pct]
     st.n_bands = len(st.band_lower)
+    st.safety_ticks = max(1, round(cal.safety_timer_s / cal.tick_period_s))
+    st.jump_max = to_fixed(cal.wheel_accel_max_mps2 * cal.tick_period_s, q)
+    st.zero_speed = to_fixed(cal.zero_speed_kmh / KMH_PER_MPS, q)
+    st.zero_ticks = max(1, round(cal.zero_time_s / cal.tick_period_s))
+    # A fresh latch is at least a tenth of a tick newer than the previous one.
+    st.min_advance_us = max(1, st.tick_us // 10)
     st.debug = bool(debug)
     reset(st)
     return st
@@ -92,6 +114,12 @@ def reset(state: CoreState) -> None:
     st.v_est_ready = 0
     st.tick = 0
     st.width_violations = 0
+    standstill_reset(st)
+    st.prev_faults = 0
+    k = 0
+    while k < N_FAULT_BITS:
+        st.fault_count[k] = 0
+        k += 1
 
 
 def step(state: CoreState, inputs: CoreInputs, outputs: CoreOutputs) -> None:
@@ -111,13 +139,21 @@ def step(state: CoreState, inputs: CoreInputs, outputs: CoreOutputs) -> None:
     out.tick = tick
     st.tick = (tick + 1) & U16_MASK
 
-    # Wheel speeds, and eq (15): fastest wheelset measured this tick.
+    # Wheel speeds, plausibility, and eq (15): fastest trusted wheelset measured this tick.
     faults = 0
     v_max = -1
+    moving = 1 if st.v_est_ready != 0 and st.v_est >= st.cutoff else 0
+    unusable = 0  # bit j: wheelset j unusable or judged faulty this tick
     j = 0
     while j < N_WHEELSETS:
-        faults |= update_wheel(st, j, counts[j], edges[j], samples[j], valids[j])
-        if fresh[j] != 0 and speed[j] > v_max:
+        prev_speed = speed[j]
+        prev_fresh = fresh[j]
+        bits = update_wheel(st, j, counts[j], edges[j], samples[j], valids[j])
+        bits |= check_wheel(st, j, bits, prev_speed, prev_fresh, moving)
+        faults |= bits
+        if bits & (WHEEL_INVALID_0 << j):
+            unusable |= 1 << j
+        elif fresh[j] != 0 and speed[j] > v_max:
             v_max = speed[j]
         j += 1
 
@@ -132,6 +168,11 @@ def step(state: CoreState, inputs: CoreInputs, outputs: CoreOutputs) -> None:
         faults |= NO_VALID_WHEEL
     else:
         v_est = 0
+
+    if v_max >= 0 and v_est < st.cutoff:
+        # Standstill seen on a trusted wheelset: the safety latches clear (the WSP is
+        # off below the cut-off, so this tick's decisions do not depend on them).
+        standstill_reset(st)
 
     creep = out.creep
     wheel_speed = out.wheel_speed
@@ -164,6 +205,10 @@ def step(state: CoreState, inputs: CoreInputs, outputs: CoreOutputs) -> None:
         while b < 3:
             a = 2 * b
             mode = bogie_decision(creep[a], ready[a], creep[a + 1], ready[a + 1], thr, active)
+            bad = 1 if unusable & (3 << a) else 0
+            if active != 0 and bogie_guard(st, b, mode, bad, 1 if mode >= BOGIE_HOLD else 0):
+                mode = BOGIE_OFF
+            faults |= bogie_faults(st, b)
             bogie_state[b] = mode
             no_cmd[b] = 1 if mode >= BOGIE_HOLD else 0
             nc_cmd[b] = 1 if mode == BOGIE_RELEASE else 0
@@ -179,3 +224,11 @@ def step(state: CoreState, inputs: CoreInputs, outputs: CoreOutputs) -> None:
         if st.width_violations != viol_before:
             faults |= WIDTH_VIOLATION
     out.faults = faults
+    rising = faults & ~st.prev_faults
+    st.prev_faults = faults
+    if rising != 0:
+        k = 0
+        while k < N_FAULT_BITS:
+            if rising & (1 << k) and st.fault_count[k] < FAULT_COUNT_MAX:
+                st.fault_count[k] += 1
+            k += 1

@@ -9,8 +9,15 @@ Modes:
   (tick k at t0 + k * 100 ms: no drift), measuring tick jitter and overruns;
 - lockstep: it ticks on the plant's Sync frame, as a board ticks on its timer
   interrupt, and answers with the Sync's tick number.
-On SIGINT/SIGTERM, a bus error or a bus that goes away, it sends the valves
-de-energised (fill) and exits; a signal ends with status 0.
+On SIGINT/SIGTERM, a bus error, a bus that goes away or any unexpected error, it
+sends the valves de-energised (fill) if the bus still takes frames, and exits with one
+line saying why (never a traceback); a signal ends with status 0, the rest with 1.
+Whatever happens to this process, the valve drivers fall back to fill by themselves
+when its commands stop (plant_sim: `--fallback`).
+
+The status frame carries the core's fault bits 0..15 (firmware.faults); the statistics
+(`--stats`) hold every fault code's counter and a log of the ticks where the fault
+bits changed (the first 2000 changes), for the fault campaign.
 """
 
 from __future__ import annotations
@@ -30,9 +37,13 @@ from can_dbc import AliveCounterChecker, Codec, FrameError
 from can_dbc.bus import BusOpenError, add_bus_arguments, enlarge_receive_buffer, open_bus
 from firmware.board import Board
 from firmware.calibration import CalibrationError, load_calibration
+from firmware.faults import NAMES, STATUS_MASK, describe
 from firmware.state import N_BOGIES, N_WHEELSETS
 
 TICK_S = 0.1
+FAULT_LOG_MAX = 2000
+ENCODER_COUNTER_MAX_DELTA = 3  # E2E MaxDeltaCounter: up to 2 lost frames still fresh
+SPIN_S = 0.002  # realtime: poll instead of sleeping this close to a deadline
 ENCODER_NAMES = tuple(f"EncoderReading{j + 1}" for j in range(N_WHEELSETS))
 Q16 = 65536.0
 
@@ -45,7 +56,7 @@ class FirmwareNode:
         self.board = board
         self.controller = controller
         self.codec = Codec()
-        self.counters = AliveCounterChecker()
+        self.counters = AliveCounterChecker(max_delta=ENCODER_COUNTER_MAX_DELTA)
         self.encoder_index = {self.codec.frame_id(n): j for j, n in enumerate(ENCODER_NAMES)}
         self.encoder_name = dict(enumerate(ENCODER_NAMES))
         self.sync_id = self.codec.frame_id("Sync")
@@ -56,6 +67,8 @@ class FirmwareNode:
         self.send_errors = 0
         self.stop = False
         self.last_error = ""
+        self.fault_log: list[tuple[int, int]] = []
+        self._last_faults = 0
         self._valves: dict[str, int] = {f"N{c}{b + 1}": 0 for b in range(N_BOGIES) for c in "OC"}
 
     def _reject(self, kind: str) -> None:
@@ -93,6 +106,9 @@ class FirmwareNode:
         out = self.board.tick()
         self.ticks += 1
         t = (out.tick if tick_no is None else tick_no) & 0xFFFF
+        if out.faults != self._last_faults and len(self.fault_log) < FAULT_LOG_MAX:
+            self.fault_log.append((t, out.faults))
+        self._last_faults = out.faults
         energise = self.controller == "paper"
         for b in range(N_BOGIES):
             self._valves[f"NO{b + 1}"] = out.no_cmd[b] if energise else 0
@@ -100,7 +116,7 @@ class FirmwareNode:
         self._send("ValveCommand", {**self._valves, "Tick": t})
         status: dict[str, Any] = {
             "VEst": min(65535, max(0, round(out.v_est * 1000 / Q16))),
-            "Faults": out.faults & 0xFFFF,
+            "Faults": out.faults & STATUS_MASK,
             "Tick": t,
         }
         for b in range(N_BOGIES):
@@ -118,13 +134,23 @@ class FirmwareNode:
             self._valves[key] = 0
         self._send("ValveCommand", {**self._valves, "Tick": self.board.state.tick & 0xFFFF})
 
+    def fault_counters(self) -> dict[str, int]:
+        """Onset counter of every fault code that occurred (firmware.faults names)."""
+        counts = self.board.state.fault_count
+        out: dict[str, int] = {}
+        for bit in range(len(counts)):
+            if counts[bit]:
+                out[NAMES.get(1 << bit) or describe(1 << bit)[0]] = counts[bit]
+        return out
+
     def _send(self, name: str, raw: dict[str, Any]) -> None:
         try:
             self.bus.send(self.codec.make_message(name, raw, scaling=False), timeout=0.05)
         except (can.CanError, OSError) as exc:
             self.send_errors += 1
             self.last_error = str(exc)
-            if isinstance(exc, OSError) and exc.errno in (19, 6):  # ENODEV, ENXIO: gone
+            if isinstance(exc, OSError) and exc.errno in (19, 6, 100):  # ENODEV, ENXIO, ENETDOWN
+                self.last_error = f"the bus went away ({exc})"
                 self.stop = True
 
     def _recv(self, timeout: float) -> can.Message | None:
@@ -154,7 +180,10 @@ class FirmwareNode:
             deadline = t0 + k * TICK_S
             now = time.monotonic()
             if now < deadline:
-                msg = self._recv(min(deadline - now, 0.1))
+                # Sleep in the bus wait until SPIN_S before the deadline, then poll:
+                # timer wake-ups are coarse (and much coarser in an emulated guest).
+                left = deadline - now
+                msg = self._recv(min(left - SPIN_S, 0.1) if left > SPIN_S else 0.0)
                 if msg is not None:
                     self.handle(msg)
                 continue
@@ -219,15 +248,26 @@ def main(argv: list[str] | None = None) -> int:
             node.run_lockstep()
         else:
             node.run_realtime(stats)
+    except KeyboardInterrupt:
+        pass
+    except Exception as exc:  # noqa: BLE001 - any failure ends in the safe state, one line
+        node.last_error = f"internal error: {type(exc).__name__}: {exc}"
     finally:
-        node.send_safe_state()
-        bus.shutdown()
+        try:
+            node.send_safe_state()
+        finally:
+            try:
+                bus.shutdown()
+            except Exception:  # noqa: BLE001 - a bus already gone cannot be shut cleanly
+                pass
     stats.update(
         ticks=node.ticks,
         frames_in=node.frames_in,
         rejected=node.rejected,
         send_errors=node.send_errors,
         last_error=node.last_error,
+        fault_counters=node.fault_counters(),
+        fault_log=node.fault_log,
     )
     if args.stats:
         args.stats.write_text(json.dumps(stats) + "\n")

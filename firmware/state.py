@@ -14,6 +14,7 @@ from __future__ import annotations
 
 N_WHEELSETS = 6
 N_BOGIES = 3
+N_FAULT_BITS = 32
 BOGIE_OF_WHEELSET = (0, 0, 1, 1, 2, 2)
 
 
@@ -83,6 +84,12 @@ class CoreState:
       threshold[n]    int32  Q16, creep threshold of each band
       n_bands         uint8
       debug           bool   check intermediates against their C widths
+      safety_ticks    uint16 safety timer in ticks (a bogie may be out of fill this many
+                             consecutive ticks, no more)
+      jump_max        int32  Q16.16 m/s, largest plausible speed change per tick
+      zero_speed      int32  Q16.16 m/s, below it a wheelset "reads zero"
+      zero_ticks      uint16 ticks a wheelset may read zero while moving
+      min_advance_us  int32  a usable reading's sample time must advance at least this
     Dynamic (zeroed by ``reset``), per wheelset j:
       seeded[j]       uint8  a previous reading is stored
       ready[j]        uint8  speed[j] holds a speed (or an upper bound of it) usable
@@ -95,8 +102,15 @@ class CoreState:
       since_known[j]  uint8  since_edge is exact (an edge was seen after the seed);
                              before that it is only a lower bound
       speed[j]        int32  Q16.16 m/s
+      faulty[j]       uint8  wheelset judged faulty (latched until standstill)
+      zero_run[j]     uint16 consecutive ticks reading zero while moving (saturating)
+    per bogie b:
+      out_run[b]      uint16 consecutive ticks commanded out of fill (saturating)
+      inhibited[b]    uint8  safety timer expired: WSP inhibited until standstill
+      passive[b]      uint8  the bogie was OFF for a fault (passive/inhibited) last tick
     and: v_est (int32 Q16.16), v_est_ready (uint8), tick (uint16),
-    width_violations (uint32, saturating; debug mode).
+    width_violations (uint32, saturating; debug mode), prev_faults (uint32, last tick's
+    faults), fault_count[32] (uint16 each, saturating: onsets of each fault bit).
     """
 
     __slots__ = (
@@ -109,6 +123,11 @@ class CoreState:
         "threshold",
         "n_bands",
         "debug",
+        "safety_ticks",
+        "jump_max",
+        "zero_speed",
+        "zero_ticks",
+        "min_advance_us",
         "seeded",
         "ready",
         "fresh",
@@ -122,6 +141,13 @@ class CoreState:
         "v_est_ready",
         "tick",
         "width_violations",
+        "faulty",
+        "zero_run",
+        "out_run",
+        "inhibited",
+        "passive",
+        "prev_faults",
+        "fault_count",
     )
 
     def __init__(self) -> None:
@@ -134,6 +160,11 @@ class CoreState:
         self.threshold: list[int] = []
         self.n_bands: int = 0
         self.debug: bool = False
+        self.safety_ticks: int = 0
+        self.jump_max: int = 0
+        self.zero_speed: int = 0
+        self.zero_ticks: int = 0
+        self.min_advance_us: int = 0
         self.seeded: list[int] = [0] * N_WHEELSETS
         self.ready: list[int] = [0] * N_WHEELSETS
         self.fresh: list[int] = [0] * N_WHEELSETS
@@ -147,3 +178,10 @@ class CoreState:
         self.v_est_ready: int = 0
         self.tick: int = 0
         self.width_violations: int = 0
+        self.faulty: list[int] = [0] * N_WHEELSETS
+        self.zero_run: list[int] = [0] * N_WHEELSETS
+        self.out_run: list[int] = [0] * N_BOGIES
+        self.inhibited: list[int] = [0] * N_BOGIES
+        self.passive: list[int] = [0] * N_BOGIES
+        self.prev_faults: int = 0
+        self.fault_count: list[int] = [0] * N_FAULT_BITS

@@ -12,6 +12,12 @@ Per wheelset j and tick, with dc = new pulses since the last usable reading:
   one pulse pitch since its latest edge: speed <= pitch / since_edge.  The speed is
   min(previous speed, that bound): it falls toward zero as 1/t, it is never held.
 
+Stale readings.  A reading delivered as valid whose sample time has advanced by less
+than ``min_advance_us`` (a tenth of a tick: the same latch again) or by more than
+(age + 2) ticks since the previous usable one (a sample from the past, which the 20-bit
+difference reads as a long gap) is WHEEL_STALE: dropped like an invalid one, and the
+core judges the wheelset faulty (firmware.safety).
+
 Seeding.  The first usable reading after reset (or after a gap of more than
 ``max_gap_ticks`` unusable ticks) only stores the counters.  Its ``sample - edge``
 (modulo 2**20) is the true time since the latest edge only if that edge is less than
@@ -39,6 +45,7 @@ from firmware.faults import (
     SATURATED,
     WHEEL_INVALID_0,
     WHEEL_RESEEDED,
+    WHEEL_STALE,
 )
 from firmware.fixed import (
     CLOCK_MASK,
@@ -114,6 +121,10 @@ def update_wheel(st: CoreState, j: int, count: int, edge: int, sample: int, vali
     prev_sample = st.prev_sample[j]
     dc = (count - st.prev_count[j]) & COUNT_MASK  # pulses, 0..4095
     ds = (sample - prev_sample) & CLOCK_MASK  # us, previous sample -> this sample
+    if ds < st.min_advance_us or ds > (st.age[j] + 2) * st.tick_us:
+        # Stale: the same latch again (a stuck input stage, a replayed frame), or a
+        # sample time from before the previous one (read modulo 2**20 as a long gap).
+        return drop_reading(st, j) | WHEEL_STALE
     since_prev = st.since_edge[j]  # int32 us, previous latest edge -> previous sample
     k = st.k_pulse[j]  # int64
     faults = 0

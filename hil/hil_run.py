@@ -25,6 +25,7 @@ from typing import IO, Any
 
 import can
 
+from can_dbc import Codec
 from can_dbc.bus import enlarge_receive_buffer, open_bus
 from hil.metrics import compute_metrics
 from hil.offline import run as run_offline
@@ -46,6 +47,10 @@ class HilSettings:
     plots: bool = True
     truth_period_s: float | None = None
     tick_latches_only: bool = False
+    fault: str | None = None  # a hil.faults SPEC: plant on `channel`, firmware on fault_channel
+    fault_channel: str = "vcan1"
+    fault_seed: int = 1
+    fault_command_timeout_s: float = 0.3  # lockstep wait per tick when frames may be lost
 
 
 class HilError(RuntimeError):
@@ -152,8 +157,239 @@ def _terminate(proc: subprocess.Popen[Any], timeout_s: float = 10.0) -> int:
     return int(proc.returncode)
 
 
+class _SyncWatch(can.Listener):
+    """The plant time of the latest Sync the recorder saw (for kill/restart)."""
+
+    def __init__(self, sync_id: int) -> None:
+        self.sync_id = sync_id
+        self.t = -1.0
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.arbitration_id == self.sync_id and not msg.is_extended_id and len(msg.data) >= 6:
+            self.t = int.from_bytes(bytes(msg.data[2:6]), "little") / 1000.0
+
+
+def _start_firmware(st: HilSettings, sc: Scenario, out: Path, channel: str | None,
+                    log: IO[str], env: dict[str, str], n: int = 0) -> subprocess.Popen[str]:  # fmt: skip
+    stats = out / ("firmware_stats.json" if n == 0 else f"firmware_stats_{n}.json")
+    fw = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "firmware",
+            "--mode",
+            st.mode,
+            "--controller",
+            st.controller,
+            "--pulses-per-rev",
+            str(sc.encoders.pulses_per_rev),
+            "--stats",
+            str(stats),
+            *(["--interface", st.interface] if st.interface else []),
+            *(["--channel", channel] if channel else []),
+        ],
+        stdout=subprocess.PIPE,
+        preexec_fn=_child_scheduling,
+        stderr=log,
+        text=True,
+        env=env,
+    )
+    _wait_ready(fw, 30.0)
+    return fw
+
+
+def run_hil_fault(st: HilSettings) -> tuple[int, dict[str, Any]]:
+    """A run with `st.fault` injected: plant on `st.channel`, firmware on
+    `st.fault_channel`, `python -m hil.gateway` between them (network faults), encoder
+    faults in the plant, kill/restart of the firmware here. Both buses are recorded:
+    trace.log (the plant's bus, used for the metrics) and trace_fw.log."""
+    from hil.faults import parse_spec, plant_args
+
+    assert st.fault is not None
+    faults = parse_spec(st.fault)  # FaultSpecError (ValueError) on a bad spec
+    kill = faults.kill
+    sc: Scenario = load_scenario(st.scenario)
+    params = load_params(sc.wagon)
+    out = st.out
+    out.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    ifc = {"interface": st.interface} if st.interface else {}
+    rec_buses = [
+        open_bus(None, **ifc, channel=st.channel),
+        open_bus(None, **ifc, channel=st.fault_channel),
+    ]
+    recorders = []
+    watch = _Activity()
+    codec = Codec()
+    syncs = _SyncWatch(codec.frame_id("Sync"))
+    for bus, name, extra in (
+        (rec_buses[0], "trace.log", [watch, syncs]),
+        (rec_buses[1], "trace_fw.log", []),
+    ):
+        enlarge_receive_buffer(bus)
+        writer = can.CanutilsLogWriter(str(out / name), channel=bus.channel_info)
+        rec = BurstRecorder(bus, [writer, *extra])
+        rec.start()
+        recorders.append(rec)
+    fw_log: IO[str] = open(out / "firmware.log", "w")  # noqa: SIM115
+    plant_log: IO[str] = open(out / "plant.log", "w")  # noqa: SIM115
+    gw_log: IO[str] = open(out / "gateway.log", "w")  # noqa: SIM115
+    fw: subprocess.Popen[str] | None = None
+    gw: subprocess.Popen[str] | None = None
+    plant: subprocess.Popen[str] | None = None
+    fw_exits: list[int] = []
+    events: list[dict[str, Any]] = []
+    t0 = time.monotonic()
+    rc_plant = rc_fw = rc_gw = -1
+    try:
+        gw = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "hil.gateway",
+                *(["--interface", st.interface] if st.interface else []),
+                "--plant-channel",
+                str(st.channel),
+                "--fw-channel",
+                st.fault_channel,
+                "--fault",
+                st.fault,
+                "--seed",
+                str(st.fault_seed),
+                "--stats",
+                str(out / "gateway_stats.json"),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=gw_log,
+            preexec_fn=_child_scheduling,
+            text=True,
+            env=env,
+        )
+        assert gw.stdout is not None
+        line = gw.stdout.readline()
+        if "gateway: ready" not in line:
+            raise HilError(f"gateway did not start (status {gw.poll()}); see {out}/gateway.log")
+        fw = _start_firmware(st, sc, out, st.fault_channel, fw_log, env)
+        plant = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "plant_sim",
+                "--scenario",
+                sc.source_path,
+                "--mode",
+                st.mode,
+                "--fallback",
+                str(st.fallback_s),
+                "--command-timeout",
+                str(st.fault_command_timeout_s),
+                "--stats",
+                str(out / "plant_stats.json"),
+                *(["--truth-period", str(st.truth_period_s)] if st.truth_period_s else []),
+                *(["--tick-latches-only"] if st.tick_latches_only else []),
+                *plant_args(faults),
+                *_bus_args(st),
+            ],
+            stdout=plant_log,
+            preexec_fn=_child_scheduling,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=env,
+        )
+        deadline = time.monotonic() + st.timeout_s
+        killed_at: float | None = None
+        restarted = False
+        while True:
+            try:
+                rc_plant = plant.wait(0.02)
+                break
+            except subprocess.TimeoutExpired:
+                pass
+            if time.monotonic() > deadline:
+                rc_plant = 124
+                break
+            if kill is None or restarted:
+                continue
+            t_sim = syncs.t
+            if killed_at is None and t_sim >= kill.get("at"):
+                fw.kill()  # SIGKILL: no safe-state frame, no statistics: a crash
+                fw_exits.append(fw.wait())
+                killed_at = t_sim
+                events.append({"event": "kill", "plant_time_s": t_sim})
+                if "restart" not in kill.params:
+                    restarted = True
+            elif killed_at is not None and t_sim >= killed_at + kill.get("restart"):
+                fw = _start_firmware(st, sc, out, st.fault_channel, fw_log, env, n=1)
+                restarted = True
+                events.append({"event": "restart", "plant_time_s": syncs.t})
+        if fw is not None and fw.poll() is None:
+            rc_fw = _terminate(fw)
+            fw_exits.append(rc_fw)
+        elif fw is not None:
+            rc_fw = int(fw.returncode)
+        watch.wait_idle(0.5, 60.0)
+        if gw is not None:
+            rc_gw = _terminate(gw)
+    finally:
+        for p in (plant, fw, gw):
+            if p is not None and p.poll() is None:
+                _terminate(p)
+        if fw is not None and fw.stdout is not None:
+            fw_log.write(fw.stdout.read() or "")
+        if gw is not None and gw.stdout is not None:
+            gw_log.write(gw.stdout.read() or "")
+        for rec in recorders:
+            rec.stop()
+        for bus in rec_buses:
+            bus.shutdown()
+        fw_log.close()
+        plant_log.close()
+        gw_log.close()
+    wall = time.monotonic() - t0
+    trace = read_trace(out / "trace.log")
+    metrics: dict[str, Any] = {}
+    if trace.has_truth:
+        series = trace.series()
+        ideal = run_offline(params, sc, None, ideal=True).series.stopping_distance_m
+        metrics = compute_metrics(series, ideal)
+        if st.plots:
+            from hil.plots import write_run_plots
+
+            write_run_plots(series, params, out / "plots", f"HIL {st.controller} {st.fault}")
+    if kill is not None and fw_exits:
+        # The killed process's status is -9 by design; the controller "stayed up" when
+        # its restart (if any) ran to a clean end.
+        rc_fw = fw_exits[-1] if "restart" in kill.params else 0
+    metrics.update(
+        {
+            "controller": st.controller,
+            "scenario": sc.name,
+            "scenario_file": sc.source_path,
+            "parameter_file": params.source_path,
+            "mode": st.mode,
+            "interface": st.interface,
+            "channel": st.channel,
+            "fault": st.fault,
+            "fault_channel": st.fault_channel,
+            "fault_events": events,
+            "frames_recorded": trace.frames,
+            "valve_command_frames": len(trace.valve_commands),
+            "wall_time_s": round(wall, 3),
+            "firmware_exit": rc_fw,
+            "firmware_exits": fw_exits,
+            "plant_exit": rc_plant,
+            "gateway_exit": rc_gw,
+        }
+    )
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    ok = rc_plant == 0 and rc_fw == 0 and rc_gw == 0 and metrics.get("stopped") is True
+    return (0 if ok else 1), metrics
+
+
 def run_hil(st: HilSettings) -> tuple[int, dict[str, Any]]:
     """Run, record, stop, report. Returns (exit status, metrics)."""
+    if st.fault:
+        return run_hil_fault(st)
     sc: Scenario = load_scenario(st.scenario)
     params = load_params(sc.wagon)
     out = st.out

@@ -1,18 +1,31 @@
-"""Reading a recorded CAN trace back into a run: truth series, valve commands, stop.
+"""Reading a recorded CAN trace: raw frames for replay and play, a decoded run for reports.
 
-Any format python-can reads (candump .log, .asc, .blf, .trc, .csv) goes through
-`can.LogReader`; every frame is decoded with the DBC codec. Frames the DBC does not
-know are counted and skipped; frames that fail their checks are counted by kind.
-A file that is not a trace raises TraceError naming the file and the frame.
+Any format python-can reads (candump .log, .asc, .blf, .trc, .csv, and each of them
+gzipped, e.g. .log.gz) can be read. Two levels:
+
+* `iter_raw` / `read_raw`: the frames as plain tuples `RawFrame` = (timestamp, id,
+  data, flags, channel, where), where `where` is the line number (candump) or the
+  frame number (other formats). Candump logs are parsed here directly (can-utils'
+  `candump -L` grammar, which is what python-can writes too), several times faster
+  than python-can's reader; every other format goes through `can.LogReader`.
+* `read_trace`: every frame decoded with the DBC codec into a `TraceRun`: truth rows
+  (a `Series`), valve commands, WSP status and creep frames, syncs, the stop frame.
+  Frames the DBC does not know are counted and skipped; frames that fail their checks
+  are counted by kind.
+
+A file that is not a trace (missing, empty, unknown extension, garbage lines, a
+truncated BLF) raises `TraceError`, a ValueError, naming the file and the line or frame.
 """
 
 from __future__ import annotations
 
+import gzip
 import math
+import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import can
 import numpy as np
@@ -23,9 +36,239 @@ from hil.series import Series
 N_WHEELSETS = 6
 N_BOGIES = 3
 
+FLAG_EXTENDED = 1
+FLAG_REMOTE = 2
+FLAG_ERROR = 4
+FLAG_FD = 8
+
+RawFrame = tuple[float, int, bytes, int, str, int]
+"""(timestamp s, arbitration id, data, FLAG_* bits, channel, line or frame number)."""
+
+TRACE_SUFFIXES = (".log", ".asc", ".blf", ".trc", ".csv", ".mf4")
+_CAN_ERR_FLAG = 0x20000000
+_CAN_EFF_MASK = 0x1FFFFFFF
+
 
 class TraceError(ValueError):
     """A trace file cannot be read as a trace."""
+
+
+# --------------------------------------------------------------------------- raw frames
+
+
+def _format_of(path: Path) -> tuple[str, bool]:
+    """(real suffix, gzipped) of a trace file name, or TraceError."""
+    suffixes = [s.lower() for s in path.suffixes]
+    gz = bool(suffixes) and suffixes[-1] == ".gz"
+    real = suffixes[-2] if gz and len(suffixes) >= 2 else (suffixes[-1] if suffixes else "")
+    if real not in TRACE_SUFFIXES:
+        shown = "".join(path.suffixes) or "no extension"
+        raise TraceError(
+            f"{path}: not a trace format python-can reads ({shown}); "
+            "use .log (candump -L), .asc, .blf, .trc or .csv (optionally .gz)"
+        )
+    return real, gz
+
+
+def _check_file(path: Path) -> None:
+    if not path.exists():
+        raise TraceError(f"{path}: no such file")
+    if path.is_dir():
+        raise TraceError(f"{path}: is a folder, not a trace file")
+    if path.stat().st_size == 0:
+        raise TraceError(f"{path}: empty file, no CAN frames")
+
+
+_BLF_HEADER = struct.Struct("<4sLBBBBBBBBQQLL")
+
+
+def _check_blf(path: Path) -> None:
+    """A BLF's header states the file size its writer closed it with: a shorter file
+    was cut off (python-can's reader would silently stop early)."""
+    with open(path, "rb") as f:
+        head = f.read(_BLF_HEADER.size)
+    size = path.stat().st_size
+    if len(head) < _BLF_HEADER.size or head[:4] != b"LOGG":
+        if head[:4] == b"LOGG":
+            raise TraceError(f"{path}: truncated BLF file ({size} bytes, not even a header)")
+        raise TraceError(f"{path}: not a BLF file (no LOGG signature)")
+    header = _BLF_HEADER.unpack(head)
+    file_size = header[10]
+    if file_size and size < file_size:
+        raise TraceError(
+            f"{path}: truncated BLF file: its header says {file_size} bytes, "
+            f"the file has {size} (after about {header[12]} objects were written)"
+        )
+
+
+def _candump_error(path: Path, lineno: int, line: str, why: str) -> TraceError:
+    shown = line.strip()
+    if len(shown) > 60:
+        shown = shown[:57] + "..."
+    return TraceError(f"{path}:{lineno}: not a candump -L line ({why}): {shown!r}")
+
+
+def _iter_candump(path: Path, f: IO[str]) -> Iterator[RawFrame]:
+    """can-utils' `candump -L` lines: `(1700000000.000000) vcan0 101#0011223344556677`,
+    optionally followed by ` R`/` T` (python-can's rx/tx mark). Also `123#R` (remote,
+    optionally `123#R8`), `123##1...` (CAN FD with its flags nibble), 8-digit ids
+    (extended; with CAN_ERR_FLAG an error frame) and a `_X` raw-DLC suffix."""
+    fromhex = bytes.fromhex
+    lineno = 0
+    try:
+        for lineno, line in enumerate(f, 1):  # noqa: B007 - lineno is used after the loop
+            parts = line.split()
+            n = len(parts)
+            if n != 3:
+                if n == 0:
+                    continue
+                if n != 4 or parts[3] not in ("R", "T", "r", "t"):
+                    raise _candump_error(path, lineno, line, "expected (time) channel id#data")
+            ts_s, channel, frame = parts[0], parts[1], parts[2]
+            if ts_s[0] != "(" or ts_s[-1] != ")":
+                raise _candump_error(path, lineno, line, "no (timestamp)")
+            try:
+                ts = float(ts_s[1:-1])
+            except ValueError:
+                raise _candump_error(path, lineno, line, "bad timestamp") from None
+            id_s, sep, data_s = frame.partition("#")
+            if not sep or len(id_s) not in (3, 8):
+                raise _candump_error(path, lineno, line, "no 3- or 8-digit id before #")
+            try:
+                aid = int(id_s, 16)
+            except ValueError:
+                raise _candump_error(path, lineno, line, "id is not hex") from None
+            flags = 0
+            if len(id_s) == 8:
+                if aid & _CAN_ERR_FLAG:
+                    flags = FLAG_ERROR
+                else:
+                    flags = FLAG_EXTENDED
+                aid &= _CAN_EFF_MASK
+            if data_s:
+                c = data_s[0]
+                if c == "#":  # CAN FD: ##<flags nibble><data>
+                    flags |= FLAG_FD
+                    data_s = data_s[2:]
+                elif c in "Rr":
+                    yield ts, aid, b"", flags | FLAG_REMOTE, channel, lineno
+                    continue
+                if "_" in data_s:  # len8_dlc suffix
+                    data_s = data_s.partition("_")[0]
+            try:
+                data = fromhex(data_s)
+            except ValueError:
+                raise _candump_error(path, lineno, line, "data is not hex bytes") from None
+            if len(data) > (64 if flags & FLAG_FD else 8):
+                raise _candump_error(path, lineno, line, f"{len(data)} data bytes")
+            yield ts, aid, data, flags, channel, lineno
+    except (UnicodeDecodeError, EOFError, OSError, gzip.BadGzipFile) as exc:
+        raise TraceError(f"{path}:{lineno + 1}: unreadable: {exc}") from None
+
+
+def _iter_python_can(path: Path) -> Iterator[RawFrame]:
+    try:
+        reader: Any = can.LogReader(str(path))
+    except ValueError as exc:
+        raise TraceError(f"{path}: not a trace python-can reads ({exc})") from None
+    except Exception as exc:  # noqa: BLE001 - any reader failure is a bad file
+        raise TraceError(f"{path}: cannot open as a trace: {exc}") from None
+    n = 0
+    it: Iterator[can.Message] = iter(reader)
+    try:
+        while True:
+            try:
+                msg = next(it)
+            except StopIteration:
+                break
+            except Exception as exc:  # noqa: BLE001 - the readers raise many kinds
+                raise TraceError(
+                    f"{path}: unreadable after frame {n} (frame {n + 1}): {exc}"
+                ) from None
+            n += 1
+            flags = (
+                (FLAG_EXTENDED if msg.is_extended_id else 0)
+                | (FLAG_REMOTE if msg.is_remote_frame else 0)
+                | (FLAG_ERROR if msg.is_error_frame else 0)
+                | (FLAG_FD if msg.is_fd else 0)
+            )
+            channel = "" if msg.channel is None else str(msg.channel)
+            yield float(msg.timestamp), msg.arbitration_id, bytes(msg.data), flags, channel, n
+    finally:
+        stop = getattr(reader, "stop", None)
+        if stop is not None:
+            stop()
+
+
+def iter_raw(path: str | Path) -> Iterator[RawFrame]:
+    """Yield the frames of a trace as `RawFrame` tuples; TraceError on a bad file."""
+    path = Path(path)
+    real, gz = _format_of(path)
+    _check_file(path)
+    if real == ".blf" and not gz:
+        _check_blf(path)
+    if real == ".log":
+        try:
+            f: IO[str] = (
+                gzip.open(path, "rt", encoding="ascii") if gz else open(path, encoding="ascii")  # noqa: SIM115
+            )
+        except OSError as exc:
+            raise TraceError(f"{path}: cannot open: {exc}") from None
+        with f:
+            yield from _iter_candump(path, f)
+    else:
+        yield from _iter_python_can(path)
+
+
+def read_raw(path: str | Path) -> list[RawFrame]:
+    """All frames of a trace; TraceError if it has none."""
+    frames = list(iter_raw(path))
+    if not frames:
+        raise TraceError(f"{path}: no CAN frames in this trace")
+    return frames
+
+
+def trace_in(path: str | Path) -> Path:
+    """A trace file itself, or the trace of a `wsp hil` run folder (trace.log, trace.blf)."""
+    p = Path(path)
+    if p.is_dir():
+        for name in ("trace.log", "trace.log.gz", "trace.blf", "trace.asc"):
+            if (p / name).is_file():
+                return p / name
+        raise TraceError(f"{p}: a folder without a trace (trace.log or trace.blf)")
+    return p
+
+
+def iter_frames(path: Path) -> Iterator[can.Message]:
+    """Yield the frames of a trace as can.Message (TraceError naming the line or frame)."""
+    for ts, aid, data, flags, channel, _where in iter_raw(path):
+        yield can.Message(
+            timestamp=ts,
+            arbitration_id=aid,
+            data=data,
+            is_extended_id=bool(flags & FLAG_EXTENDED),
+            is_remote_frame=bool(flags & FLAG_REMOTE),
+            is_error_frame=bool(flags & FLAG_ERROR),
+            is_fd=bool(flags & FLAG_FD),
+            channel=channel or None,
+        )
+
+
+def decode_raw(codec: Codec, frame: RawFrame, *, scaling: bool = True) -> tuple[str, Any]:
+    """`Codec.decode` of a RawFrame (all checks, FrameError on failure)."""
+    _ts, aid, data, flags, _ch, _where = frame
+    return codec.decode(
+        aid,
+        data,
+        is_extended_id=bool(flags & FLAG_EXTENDED),
+        is_remote_frame=bool(flags & FLAG_REMOTE),
+        is_error_frame=bool(flags & FLAG_ERROR),
+        is_fd=bool(flags & FLAG_FD),
+        scaling=scaling,
+    )
+
+
+# --------------------------------------------------------------------------- decoded run
 
 
 @dataclass
@@ -34,6 +277,18 @@ class ValveFrame:
     tick: int
     no: tuple[int, int, int]
     nc: tuple[int, int, int]
+
+
+@dataclass
+class StatusFrame:
+    """A WspStatus frame, with the WspCreep frame of the same cycle when there is one."""
+
+    timestamp: float
+    tick: int
+    v_est: float  # m/s
+    modes: tuple[int, int, int]  # 0 OFF, 1 FILL, 2 HOLD, 3 RELEASE
+    faults: int
+    creep: tuple[float, ...] | None = None  # 6 values, dimensionless
 
 
 @dataclass
@@ -46,6 +301,10 @@ class TraceRun:
     valve_commands: list[ValveFrame] = field(default_factory=list)
     syncs: int = 0
     stop: dict[str, float] | None = None
+    status: list[StatusFrame] = field(default_factory=list)
+    sync_times: list[tuple[float, int, int]] = field(default_factory=list)  # (ts, tick, ms)
+    first_timestamp: float = math.nan
+    last_timestamp: float = math.nan
 
     @property
     def has_truth(self) -> bool:
@@ -72,54 +331,29 @@ class TraceRun:
         return s
 
 
-def _open_reader(path: Path) -> Any:
-    if not path.exists():
-        raise TraceError(f"{path}: no such file")
-    try:
-        return can.LogReader(str(path))
-    except ValueError as exc:
-        raise TraceError(
-            f"{path}: not a trace format python-can reads ({exc}); "
-            "use .log (candump), .asc, .blf, .trc or .csv"
-        ) from None
-    except Exception as exc:  # noqa: BLE001 - any reader failure is a bad file
-        raise TraceError(f"{path}: cannot open as a trace: {exc}") from None
-
-
-def iter_frames(path: Path) -> Iterator[can.Message]:
-    """Yield the frames of a trace; a reader failure becomes TraceError naming the frame."""
-    reader = _open_reader(path)
-    n = 0
-    it: Iterator[can.Message] = iter(reader)
-    while True:
-        try:
-            msg = next(it)
-        except StopIteration:
-            break
-        except Exception as exc:  # noqa: BLE001 - the readers raise many kinds
-            raise TraceError(
-                f"{path}: unreadable after frame {n} (line/record {n + 1}): {exc}"
-            ) from None
-        n += 1
-        yield msg
-    stop = getattr(reader, "stop", None)
-    if stop is not None:
-        stop()
-
-
 def read_trace(path: str | Path, codec: Codec | None = None) -> TraceRun:
-    """Decode a trace's truth, valve-command, sync and stop frames."""
+    """Decode a trace's truth, valve-command, status, creep, sync and stop frames.
+
+    An empty file gives an empty run (a recorder that saw nothing); anything else that
+    is not a trace raises TraceError."""
     path = Path(path)
     codec = codec or Codec()
     run = TraceRun(path=str(path))
+    if path.is_file() and path.stat().st_size == 0:
+        return run
     motion: dict[str, float] | None = None
     pressure: dict[str, float] | None = None
     reservoir: dict[str, float] | None = None
     wheels1: dict[str, float] | None = None
-    for msg in iter_frames(path):
+    pending_creep: tuple[float, ...] | None = None
+    for frame in iter_raw(path):
         run.frames += 1
+        ts = frame[0]
+        if run.frames == 1:
+            run.first_timestamp = ts
+        run.last_timestamp = ts
         try:
-            name, sig = codec.decode_message(msg)
+            name, sig = decode_raw(codec, frame)
         except UnknownFrameError:
             run.unknown_frames += 1
             continue
@@ -128,13 +362,13 @@ def read_trace(path: str | Path, codec: Codec | None = None) -> TraceRun:
             run.rejected[kind] = run.rejected.get(kind, 0) + 1
             continue
         if name == "PlantTruthMotion":
-            motion = sig  # type: ignore[assignment]
+            motion = sig
         elif name == "PlantTruthPressure":
-            pressure = sig  # type: ignore[assignment]
+            pressure = sig
         elif name == "PlantTruthReservoir":
-            reservoir = sig  # type: ignore[assignment]
+            reservoir = sig
         elif name == "PlantTruthWheels1":
-            wheels1 = sig  # type: ignore[assignment]
+            wheels1 = sig
         elif name == "PlantTruthWheels2":
             if motion and pressure and reservoir and wheels1:
                 w = [float(wheels1[f"WheelSpeed{j + 1}"]) for j in range(4)]
@@ -160,14 +394,34 @@ def read_trace(path: str | Path, codec: Codec | None = None) -> TraceRun:
         elif name == "ValveCommand":
             run.valve_commands.append(
                 ValveFrame(
-                    timestamp=msg.timestamp,
+                    timestamp=ts,
                     tick=int(sig["Tick"]),
-                    no=tuple(int(sig[f"NO{b + 1}"]) for b in range(N_BOGIES)),  # type: ignore[arg-type]
-                    nc=tuple(int(sig[f"NC{b + 1}"]) for b in range(N_BOGIES)),  # type: ignore[arg-type]
+                    no=(int(sig["NO1"]), int(sig["NO2"]), int(sig["NO3"])),
+                    nc=(int(sig["NC1"]), int(sig["NC2"]), int(sig["NC3"])),
                 )
             )
+        elif name == "WspStatus":
+            run.status.append(
+                StatusFrame(
+                    timestamp=ts,
+                    tick=int(sig["Tick"]),
+                    v_est=float(sig["VEst"]),
+                    modes=(int(sig["Mode1"]), int(sig["Mode2"]), int(sig["Mode3"])),
+                    faults=int(sig["Faults"]),
+                    creep=pending_creep,
+                )
+            )
+            pending_creep = None
+        elif name == "WspCreep":
+            creep = tuple(float(sig[f"Creep{j + 1}"]) for j in range(N_WHEELSETS))
+            # The firmware sends WspStatus then WspCreep of the same tick.
+            if run.status and run.status[-1].creep is None:
+                run.status[-1].creep = creep
+            else:
+                pending_creep = creep
         elif name == "Sync":
             run.syncs += 1
+            run.sync_times.append((ts, int(sig["Tick"]), int(sig["SimTime"])))
         elif name == "PlantTruthStop":
             run.stop = {k: float(v) for k, v in sig.items()}
     return run

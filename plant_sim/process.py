@@ -9,9 +9,16 @@ the truth frames at the record period, and applies valve commands.
 - realtime: paced to the wall clock (absolute deadlines on the monotonic clock);
   a command is applied when it arrives (plus the scenario's latency).
 Like a real valve driver, the valves fall back to de-energised (fill) when no valid
-command has arrived for `--fallback` seconds. Frames failing CRC, alive counter,
-length or id checks are counted and ignored. Exit status 0 when the wagon stopped,
-1 when the run hit its time limit, 2 on bad arguments or files.
+command has arrived for `--fallback` seconds (default 0.2 s: the last valid command
+is held for at most 2 ticks after it was due). Frames failing CRC, alive counter,
+length or id checks are counted and ignored, so they count as no command.
+Encoder-level faults for the HIL fault campaign (`--encoder-fault`, see hil/faults.py):
+`stuck:wheel=N,at=S` (the latch freezes), `dead:wheel=N,at=S` (no more pulses: count
+and edge time frozen, sample time runs), `radius:wheel=N,scale=X[,at=S]` (the encoder
+counts X times the true angle). `--repeat N` runs the scenario N times in one process
+(the soak bench), with 1.5 s of Syncs without encoder frames between runs.
+Exit status 0 when the wagon stopped, 1 when the run hit its time limit, 2 on bad
+arguments or files.
 """
 
 from __future__ import annotations
@@ -36,6 +43,68 @@ from plant_sim.plant import BAR, Plant
 from plant_sim.scenario import load_scenario
 
 TICK_S = 0.1
+REPEAT_GAP_TICKS = 15  # Syncs without encoder frames between repeated runs (> max gap)
+
+
+class EncoderFaultError(ValueError):
+    """A bad --encoder-fault argument."""
+
+
+class EncoderFault:
+    """One encoder-level fault: stuck, dead or radius (wheel 1..6, from plant time at)."""
+
+    def __init__(self, text: str) -> None:
+        kind, _, rest = text.partition(":")
+        self.kind = kind.strip()
+        if self.kind not in ("stuck", "dead", "radius"):
+            raise EncoderFaultError(f"--encoder-fault {text!r}: kind must be stuck, dead or radius")
+        kv: dict[str, float] = {}
+        for item in filter(None, rest.split(",")):
+            key, _, raw = item.partition("=")
+            try:
+                kv[key.strip()] = float(raw)
+            except ValueError:
+                raise EncoderFaultError(f"--encoder-fault {text!r}: bad value {item!r}") from None
+        wheel = kv.get("wheel", 0)
+        if wheel not in (1, 2, 3, 4, 5, 6):
+            raise EncoderFaultError(f"--encoder-fault {text!r}: wheel must be 1..6")
+        self.j = int(wheel) - 1
+        self.at = kv.get("at", 0.0)
+        self.scale = kv.get("scale", 1.0)
+        if self.kind == "radius" and not 0.5 <= self.scale <= 2.0:
+            raise EncoderFaultError(f"--encoder-fault {text!r}: scale must be 0.5..2.0")
+        self.frozen: tuple[int, int, int] | None = None
+        self.base: float | None = None
+
+    def attach(self, plant: Plant) -> None:
+        """radius: make the encoder see scale x the wheel's angle from `at` on."""
+        if self.kind != "radius":
+            return
+        enc = plant.encoders
+        inner = enc.advance
+        fault = self
+
+        def advance(j: int, theta0: float, theta1: float, omega0: float, omega1: float,
+                    t0: float, h: float) -> None:  # fmt: skip
+            if j == fault.j and t0 >= fault.at - 1e-9:
+                if fault.base is None:
+                    fault.base = theta0
+                b, sc = fault.base, fault.scale
+                theta0, theta1 = b + (theta0 - b) * sc, b + (theta1 - b) * sc
+                omega0, omega1 = omega0 * sc, omega1 * sc
+            inner(j, theta0, theta1, omega0, omega1, t0, h)
+
+        setattr(enc, "advance", advance)  # noqa: B010 - shadow the bound method
+
+    def reading(self, t: float, count: int, edge: int, sample: int) -> tuple[int, int, int]:
+        """The reading the faulty encoder publishes instead of the true one."""
+        if self.kind == "radius" or t < self.at - 1e-9:
+            return count, edge, sample
+        if self.frozen is None:
+            self.frozen = (count, edge, sample)
+        if self.kind == "stuck":
+            return self.frozen
+        return self.frozen[0], self.frozen[1], sample  # dead
 
 
 def _clamp(x: float, lo: float, hi: float) -> float:
@@ -74,6 +143,9 @@ class PlantNode:
         self.rejected: dict[str, int] = {}
         self.missed_commands = 0
         self.fallbacks = 0
+        self.fallback_times_s: list[float] = []
+        self.encoder_faults: list[EncoderFault] = []
+        self.quiet_encoders = False
         self.in_fallback = False
         self.stop = False
         self.send_errors = 0
@@ -86,15 +158,18 @@ class PlantNode:
             self.send_errors += 1
 
     def publish_encoders(self) -> None:
+        if self.quiet_encoders:
+            return
         enc = self.plant.encoders
+        t = self.plant.t
         for j in range(N_WHEELSETS):
+            count, edge, sample = enc.pulse_count[j], enc.edge_time_us[j], enc.sample_time_us[j]
+            for f in self.encoder_faults:
+                if f.j == j:
+                    count, edge, sample = f.reading(t, count, edge, sample)
             self._send(
                 f"EncoderReading{j + 1}",
-                {
-                    "PulseCount": enc.pulse_count[j],
-                    "EdgeTime": enc.edge_time_us[j],
-                    "SampleTime": enc.sample_time_us[j],
-                },
+                {"PulseCount": count, "EdgeTime": edge, "SampleTime": sample},
                 scaling=False,
             )
 
@@ -182,6 +257,8 @@ class PlantNode:
                 p.set_valves([0] * N_BOGIES, [0] * N_BOGIES)
             self.in_fallback = True
             self.fallbacks += 1
+            if len(self.fallback_times_s) < 1000:
+                self.fallback_times_s.append(round(p.t, 3))
 
     def _advance(self) -> None:
         p = self.plant
@@ -192,31 +269,45 @@ class PlantNode:
         if p.n % self.n_record == 0 or p.done:
             self.publish_truth()
 
-    def run_lockstep(self) -> None:
+    def _sync_and_wait(self, k: int) -> bool:
+        """Lockstep: Sync(k), then wait for the ValveCommand of tick k."""
+        self.send_sync(k)
+        deadline = time.monotonic() + self.command_timeout_s
+        while not self.stop:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            msg = self._recv(left)
+            if msg is None:
+                continue
+            cmd = self.take_command(msg)
+            if cmd is not None and cmd[0] == (k & 0xFFFF):
+                self._accept(cmd[1], cmd[2])
+                return True
+        self.missed_commands += 1
+        return False
+
+    def run_lockstep(self, k0: int = 0) -> int:
+        """One run to standstill; returns the next tick number."""
         p = self.plant
         self.publish_encoders()
         self.publish_truth()
-        k = 0
+        k = k0
         while not p.done and not self.stop:
             if p.n % self.n_tick == 0:
-                self.send_sync(k)
-                deadline = time.monotonic() + self.command_timeout_s
-                got = False
-                while not got and not self.stop:
-                    left = deadline - time.monotonic()
-                    if left <= 0:
-                        break
-                    msg = self._recv(left)
-                    if msg is None:
-                        continue
-                    cmd = self.take_command(msg)
-                    if cmd is not None and cmd[0] == (k & 0xFFFF):
-                        self._accept(cmd[1], cmd[2])
-                        got = True
-                if not got:
-                    self.missed_commands += 1
+                self._sync_and_wait(k)
                 k += 1
             self._advance()
+        return k
+
+    def gap(self, k: int, ticks: int) -> int:
+        """Lockstep Syncs without encoder frames (the board sees its encoders off)."""
+        for _ in range(ticks):
+            if self.stop:
+                break
+            self._sync_and_wait(k)
+            k += 1
+        return k
 
     def run_realtime(self) -> None:
         p = self.plant
@@ -259,8 +350,28 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="lockstep: send only the encoder latch read at each Sync, not every sample",
     )
+    p.add_argument(
+        "--encoder-fault",
+        action="append",
+        default=[],
+        help="encoder fault: stuck:wheel=N,at=S | dead:wheel=N,at=S | radius:wheel=N,scale=X",
+    )
+    p.add_argument("--repeat", type=int, default=1, help="lockstep: run the scenario N times")
+    p.add_argument("--rss-log", type=Path, help="with --repeat: append RSS per run (JSON lines)")
     p.add_argument("--stats", type=Path, help="write run statistics (JSON) here at exit")
     return p
+
+
+def rss_kib() -> int:
+    """Resident set size of this process in KiB (Linux /proc), 0 if unknown."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -282,6 +393,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.tick_latches_only and args.mode != "lockstep":
         print("plant_sim: error: --tick-latches-only needs --mode lockstep", file=sys.stderr)
         return 2
+    if args.repeat != 1 and (args.mode != "lockstep" or args.repeat < 1):
+        print("plant_sim: error: --repeat needs --mode lockstep and N >= 1", file=sys.stderr)
+        return 2
+    try:
+        enc_faults = [EncoderFault(t) for t in args.encoder_fault]
+    except EncoderFaultError as exc:
+        bus.shutdown()
+        print(f"plant_sim: error: {exc}", file=sys.stderr)
+        return 2
     node = PlantNode(
         bus,
         Plant(params, sc),
@@ -290,6 +410,9 @@ def main(argv: list[str] | None = None) -> int:
         truth_period_s=args.truth_period,
         all_latches=not args.tick_latches_only,
     )
+    node.encoder_faults = enc_faults
+    for f in enc_faults:
+        f.attach(node.plant)
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
         node.stop = True
@@ -297,13 +420,30 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     t_wall = time.monotonic()
+    runs = 0
     try:
         if args.mode == "lockstep":
-            node.run_lockstep()
+            k = 0
+            while True:
+                k = node.run_lockstep(k)
+                runs += 1
+                if node.plant.stopped:
+                    node.publish_stop()
+                if args.rss_log:
+                    with args.rss_log.open("a") as fh:
+                        fh.write(json.dumps({"run": runs, "tick": k, "rss_kib": rss_kib()}) + "\n")
+                if runs >= args.repeat or node.stop or not node.plant.stopped:
+                    break
+                node.quiet_encoders = True
+                k = node.gap(k, REPEAT_GAP_TICKS)
+                node.quiet_encoders = False
+                node.plant = Plant(params, sc)
+                node.pending.clear()
+                node.n_last_valid = 0
         else:
             node.run_realtime()
-        if node.plant.stopped:
-            node.publish_stop()
+            if node.plant.stopped:
+                node.publish_stop()
     finally:
         bus.shutdown()
     wall = time.monotonic() - t_wall
@@ -314,6 +454,8 @@ def main(argv: list[str] | None = None) -> int:
         "stopped": node.plant.stopped,
         "missed_commands": node.missed_commands,
         "fallbacks": node.fallbacks,
+        "fallback_times_s": node.fallback_times_s,
+        "runs": runs,
         "rejected": node.rejected,
         "send_errors": node.send_errors,
     }

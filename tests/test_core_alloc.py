@@ -157,17 +157,43 @@ def test_audit_catches_constructions() -> None:
     assert "call to helper_obj" in text
 
 
+def _slide_tables() -> tuple[list[int], list[int]]:
+    """Wheelset 4's slide in a 200-tick cycle: 90 pulses/tick, down by 15 per tick from
+    tick 150 (4.3 m/s per tick, a plausible deceleration), 10 ticks locked (1 s, shorter
+    than zero_time_s), back up by 15 per tick.  Returns cumulative pulses and the tick of
+    the latest edge at each tick of the cycle."""
+    rate = [90] * 200
+    for i in range(6):
+        rate[150 + i] = 75 - 15 * i
+        rate[166 + i] = 15 * (i + 1)
+    for i in range(156, 166):
+        rate[i] = 0
+    cum, last, n, e = [], [], 0, 0
+    for i in range(200):
+        n += rate[i]
+        if rate[i]:
+            e = i
+        cum.append(n)
+        last.append(e)
+    return cum, last
+
+
+SLIDE_CUM, SLIDE_EDGE = _slide_tables()
+
+
 def _fill(inp: CoreInputs, k: int) -> None:
-    """Integer encoder model: 60..110 pulses per tick, wraps, a lock, invalid readings."""
+    """Integer encoder model: 90 pulses per tick (26 m/s; the wheelsets agree, or every
+    bogie would release and the safety timer inhibit it), count and clock wraps, a slide,
+    invalid readings."""
     j = 0
     while j < 6:
-        rate = 60 + 10 * j  # pulses per tick
-        n = rate * k
-        locked = j == 3 and (k % 200) >= 150  # wheelset 4 locks 50 ticks in 200
-        if locked:
-            n = rate * (k - (k % 200) + 149)
+        n = 90 * k
+        edge = 100_000 * k + 97_000
+        if j == 3:  # wheelset 4 slides 22 ticks in 200, 10 of them locked
+            c = k % 200
+            n = ((k - c) // 200) * SLIDE_CUM[199] + SLIDE_CUM[c]
+            edge = 100_000 * (k - c + SLIDE_EDGE[c]) + 97_000
         inp.pulse_count[j] = (n + 1000 * j) & 0xFFF
-        edge = 100_000 * k + 97_000 if not locked else 100_000 * (k - (k % 200) + 149) + 97_000
         inp.edge_time_us[j] = (edge + 123_457 * j) & 0xFFFFF
         inp.sample_time_us[j] = (100_000 * k + 99_000 + 123_457 * j) & 0xFFFFF
         inp.valid[j] = 0 if (j == 1 and k % 37 == 0) else 1
@@ -196,6 +222,6 @@ def test_no_net_allocation_over_100000_steps(debug: bool) -> None:
         after = sys.getallocatedblocks()
     finally:
         gc.enable()
-    assert released > 1000  # the lock did drive releases: the release path was measured
+    assert released > 1000  # the slide did drive releases: the release path was measured
     assert after - before <= 4, f"{after - before} blocks more after 100 000 steps"
     assert st.width_violations == 0

@@ -21,6 +21,11 @@ a_min_mps2 = -1.5
 cutoff_speed_kmh = 3.0
 band_lower_kmh = [0.0, 12.0, 30.0, 70.0]
 creep_threshold_pct = [3.5, 1.8, 1.2, 1.0]
+[safety]
+safety_timer_s = 5.0
+wheel_accel_max_mps2 = 60.0
+zero_speed_kmh = 1.8
+zero_time_s = 2.0
 """
 
 

@@ -12,7 +12,9 @@ from pathlib import Path
 import pytest
 
 FIRMWARE = Path(__file__).resolve().parent.parent / "firmware"
-CORE_MODULES = ("core", "fixed", "faults", "state", "wheel_speed", "estimator", "slide_logic")
+CORE_MODULES = (
+    "core", "fixed", "faults", "state", "wheel_speed", "estimator", "slide_logic", "safety",
+)  # fmt: skip
 FORBIDDEN = {
     "time", "socket", "cantools", "can", "plant_sim", "numpy", "hil", "can_dbc",
     "os", "sys", "io", "pathlib", "tomllib", "random", "threading", "multiprocessing",

@@ -51,7 +51,7 @@ def test_any_input_is_handled(ticks: list[list[tuple[object, object, object, obj
         for b in range(3):
             expected = (1, 1) if out.bogie_state[b] == 3 else (0, 0)
             assert (out.no_cmd[b], out.nc_cmd[b]) == expected
-        assert 0 <= out.faults < 1 << 16
+        assert 0 <= out.faults < 1 << 32
         assert not out.faults & F.WIDTH_VIOLATION
         if k == 0:
             assert out.faults & F.NOT_READY and out.bogie_state == [1, 1, 1]

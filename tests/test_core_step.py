@@ -200,13 +200,16 @@ def run_profile(
 
 
 def test_single_wheel_lock_releases_its_bogie_only() -> None:
-    n, lock_tick = 60, 30
+    n, lock_tick = 70, 30
     speeds = []
     for k in range(n):
         v = 20.0 - 1.0 * 0.1 * k  # braking at 1 m/s^2
         row = [v] * 6
         if k >= lock_tick:
-            row[2] = 0.0  # wheelset 3 (bogie 2 for people) locks within one tick
+            # Wheelset 3 (bogie 2 for people) locks within 0.5 s (about 35 m/s^2, a
+            # deceleration the brake can give; a lock within one tick would be an
+            # implausible jump, see tests/test_safety.py) and stays locked.
+            row[2] = max(0.0, v - 3.5 * (k - lock_tick + 1))
         speeds.append(row)
     outs, _ = run_profile(speeds)
     # outs[i] is tick i + 1.
@@ -214,7 +217,13 @@ def test_single_wheel_lock_releases_its_bogie_only() -> None:
     assert before.bogie_state == [BOGIE_FILL] * 3
     released = [i + 1 for i, o in enumerate(outs) if o.bogie_state[1] == BOGIE_RELEASE]
     assert released and lock_tick <= released[0] <= lock_tick + 2
-    assert all(outs[i - 1].bogie_state[1] == BOGIE_RELEASE for i in range(released[0], n))
+    # A wheel that release does not free reads zero while the wagon moves: after
+    # zero_time_s (2 s) its encoder is judged dead, and its bogie goes passive (OFF).
+    judged = [i + 1 for i, o in enumerate(outs) if o.faults & F.WHEEL_ZERO]
+    assert judged and lock_tick + 20 <= judged[0] <= lock_tick + 28
+    assert all(outs[i - 1].bogie_state[1] == BOGIE_RELEASE for i in range(released[0], judged[0]))
+    assert all(outs[i - 1].bogie_state[1] == BOGIE_OFF for i in range(judged[0], n))
+    assert all(outs[i - 1].faults & (F.WHEEL_FAULTY_0 << 2) for i in range(judged[0], n))
     assert all(o.bogie_state[0] == o.bogie_state[2] == BOGIE_FILL for o in outs[2:])
     # v_est keeps following the rolling wheels: an edge-to-edge speed is the mean over
     # the last ~0.1 s, which ends at the sample (1.5 ms early), so it is the speed at
@@ -227,7 +236,9 @@ def test_single_wheel_lock_releases_its_bogie_only() -> None:
 
 def test_all_wheels_lock_v_est_falls_at_a_min() -> None:
     n, lock_tick = 40, 20
-    speeds = [[25.0 if k < lock_tick else 0.0] * 6 for k in range(n)]
+    # Every wheelset locks within 0.5 s (5 m/s per tick, below the 6 m/s jump limit).
+    speeds = [[25.0 if k < lock_tick else max(0.0, 20.0 - 5.0 * (k - lock_tick))] * 6
+              for k in range(n)]  # fmt: skip
     outs, _ = run_profile(speeds)
     i_lock = lock_tick - 1  # index in outs of tick lock_tick
     rel = [i + 1 for i, o in enumerate(outs) if o.bogie_state == [BOGIE_RELEASE] * 3]
@@ -291,7 +302,8 @@ def test_invalid_wheel_cannot_raise_v_est() -> None:
         step(st, inp, out)
     assert abs(out.v_est - 70 * PITCH / 0.1 * Q) <= 1  # 20.231857 m/s, not 26.01
     assert out.wheel_speed[1] == 0 and out.creep[1] == 0
-    assert out.bogie_state == [BOGIE_FILL] * 3
+    # Its bogie is passive (OFF, valves de-energised) while it has no usable reading.
+    assert out.bogie_state == [BOGIE_OFF, BOGIE_FILL, BOGIE_FILL]
 
 
 @pytest.mark.parametrize(
@@ -370,6 +382,7 @@ def test_first_tick_not_ready_and_tick_counter_wraps() -> None:
     assert out.faults == F.NOT_READY
     assert out.bogie_state == [BOGIE_FILL] * 3 and out.v_est == 0
     for k in range(1, 65537):
+        set_all(inp, 0, 0, 100_000 * k)  # fresh samples (an unchanged one is stale)
         step(st, inp, out)  # wheels at standstill: never a speed, never raises
         assert out.tick == k & 0xFFFF
     assert out.tick == 0  # 65536 wraps to 0

@@ -115,7 +115,17 @@ def run_and_compare(sc: Scenario) -> tuple[int, int, int]:
     """
     from float_reference import EncoderSim
 
-    cal = replace(load_calibration(), pulses_per_rev=sc.ppr, wheel_radius_m=sc.radii)
+    # The float reference is the paper's logic alone: the plausibility tests and the
+    # safety timer (firmware.safety, tested in tests/test_safety.py) are set out of reach
+    # of these synthetic slips; a bogie with an unusable reading is passive (OFF).
+    cal = replace(
+        load_calibration(),
+        pulses_per_rev=sc.ppr,
+        wheel_radius_m=sc.radii,
+        wheel_accel_max_mps2=1000.0,
+        zero_time_s=20.0,
+        safety_timer_s=20.0,
+    )
     st: CoreState = init(cal, debug=True)
     ref = FloatCore(sc.radii, sc.ppr)
     speeds = wheel_speeds(sc)
@@ -167,6 +177,9 @@ def run_and_compare(sc: Scenario) -> tuple[int, int, int]:
             excused += 3
             continue
         for bogie in range(3):
+            if not (inp.valid[2 * bogie] and inp.valid[2 * bogie + 1]):
+                assert out.bogie_state[bogie] == 0, (ctx, bogie)  # passive, not compared
+                continue
             near = any(
                 fo.ready[j] and abs(fo.creep[j] - fo.threshold) <= cb[j] + fixed.THRESHOLD_ERROR
                 for j in (2 * bogie, 2 * bogie + 1)

@@ -38,10 +38,10 @@ CASES: dict[str, tuple[list[str], bool]] = {
         ["--scenario", "paper-degraded-loaded", "--controller", "paper", *LOCKSTEP_SMALL],
         True,
     ),
-    "dry-loaded-30_realtime": (
+    "degraded-loaded-40_realtime": (
         [
             "--scenario",
-            "dry-loaded-30",
+            "{work}/degraded-loaded-40.toml",
             "--controller",
             "paper",
             "--mode",
@@ -58,6 +58,10 @@ EXTRA_CASES: dict[str, tuple[list[str], bool]] = {
         ["--scenario", "paper-degraded-loaded", "--controller", "paper", "--mode", "lockstep"],
         False,
     ),
+    "dry-loaded-30_realtime": (
+        ["--scenario", "dry-loaded-30", "--controller", "paper", "--mode", "realtime"],
+        False,
+    ),
     "dry-loaded-30_realtime_full": (
         ["--scenario", "dry-loaded-30", "--controller", "paper", "--mode", "realtime"],
         False,
@@ -65,12 +69,30 @@ EXTRA_CASES: dict[str, tuple[list[str], bool]] = {
 }
 ALL_CASES = {**CASES, **EXTRA_CASES}
 
+# A short scenario in which the WSP acts, for the realtime reference (a realtime run
+# takes as long as the stop: 18 s here, against 45 s for the paper's case).
+DEGRADED_40 = """\
+name = "degraded-loaded-40"
+description = "Loaded wagon, degraded rail, emergency braking from 40 km/h (short realtime run)."
+wagon = "loaded"
+initial_speed_kmh = 40.0
+
+[adhesion]
+condition = "degraded"
+
+[brake]
+command = "emergency"
+start_s = 1.0
+regime = "P"
+"""
+
 
 def run_cases(work: Path, names: list[str]) -> int:
     """Inside a machine with vcan0: run each case into work/NAME."""
     status: dict[str, int] = {}
     for name in names:
-        argv = [sys.executable, "-m", "hil.cli", "hil", *ALL_CASES[name][0], "--no-plots"]
+        case_args = [a.replace("{work}", str(work)) for a in ALL_CASES[name][0]]
+        argv = [sys.executable, "-m", "hil.cli", "hil", *case_args, "--no-plots"]
         argv += ["--out", str(work / name)]
         print("+", " ".join(argv), flush=True)
         status[name] = subprocess.run(argv, cwd=ROOT, check=False).returncode
@@ -96,6 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     from hil.vcan import host_has_vcan
 
     work = Path(tempfile.mkdtemp(prefix="wsp-reftraces-"))
+    (work / "degraded-loaded-40.toml").write_text(DEGRADED_40)
     inner = [sys.executable, str(Path(__file__).resolve()), "--inside", str(work), *names]
     if host_has_vcan("vcan0"):
         rc = subprocess.run(inner, cwd=ROOT, check=False).returncode
@@ -112,9 +135,8 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     for name in names:
         run_dir = work / name
-        with open(run_dir / "trace.log", "rb") as src, gzip.open(
-            args.out / f"{name}.log.gz", "wb", compresslevel=9, mtime=0
-        ) as dst:
+        gz = args.out / f"{name}.log.gz"
+        with open(run_dir / "trace.log", "rb") as src, gzip.GzipFile(gz, "wb", 9, mtime=0) as dst:
             shutil.copyfileobj(src, dst)
         if ALL_CASES[name][1]:
             shutil.copyfile(run_dir / "trace.blf", args.out / f"{name}.blf")

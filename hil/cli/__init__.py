@@ -10,7 +10,7 @@ import argparse
 import importlib
 import sys
 
-SUBCOMMANDS = ("sim", "hil")
+SUBCOMMANDS = ("sim", "hil", "replay", "play", "report")
 
 
 class UserError(Exception):

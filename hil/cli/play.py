@@ -1,0 +1,137 @@
+"""`wsp play`: send the plant side of a trace onto a bus with its recorded timing,
+for driving an external controller, and record what comes back."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+
+def _loops(text: str) -> int | None:
+    if text.lower() in ("inf", "infinite", "forever"):
+        return None
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a count or 'inf', got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"loop count must be at least 1, got {n}")
+    return n
+
+
+def add_subparser(sub: Any) -> None:
+    from can_dbc.bus import add_bus_arguments
+
+    p = sub.add_parser(
+        "play",
+        help="play a trace's plant-side frames onto a bus in real time, record the answers",
+        description=(
+            "Send the plant-side frames of TRACE (EncoderReading*, Sync, PlantTruth*) "
+            "onto a bus at their recorded times (absolute deadlines: no drift), and "
+            "record both directions into --out. Prints timing error statistics."
+        ),
+    )
+    p.add_argument("trace", type=Path, help="trace file, or a `wsp hil` run folder")
+    add_bus_arguments(p)
+    p.add_argument("--out", type=Path, help="record the bus into this trace (.log .blf .asc ...)")
+    p.add_argument(
+        "-l", "--loop", type=_loops, default=1, metavar="N", help="play N times, or 'inf'"
+    )
+    p.add_argument(
+        "--skip-gaps", type=float, metavar="S", help="shorten gaps longer than S seconds to S"
+    )
+    p.add_argument(
+        "--from-channel",
+        metavar="CH",
+        help="play only the frames recorded on channel CH (the bus's own --channel is "
+        "where they go: e.g. --from-channel vcan0 --channel can0)",
+    )
+    p.add_argument(
+        "--spin", type=float, default=0.002, metavar="S", help="busy-wait S before each frame"
+    )
+    p.add_argument(
+        "--tail", type=float, default=0.5, metavar="S", help="keep recording S after the end"
+    )
+    p.add_argument("--json", type=Path, help="write the timing statistics (JSON) here")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    import can
+
+    from can_dbc.bus import BusOpenError, open_bus
+    from hil.cli import UserError
+    from hil.player import Player, select_frames
+    from hil.trace import read_raw, trace_in
+
+    if args.interface == "udp_multicast":
+        raise UserError("the udp_multicast interface is not supported here; use socketcan")
+    if args.skip_gaps is not None and args.skip_gaps < 0:
+        raise UserError(f"--skip-gaps must be >= 0, got {args.skip_gaps}")
+    if not 0 <= args.spin <= 0.1:
+        raise UserError(f"--spin must be 0..0.1 s, got {args.spin}")
+    path = trace_in(args.trace)
+    sel = select_frames(read_raw(path), from_channel=args.from_channel, skip_gaps_s=args.skip_gaps)
+    if not sel.frames:
+        raise UserError(f"{path}: no plant-side frames to play ({sel.skipped})")
+    writer: can.Listener | None = None
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            writer = can.Logger(str(args.out))
+        except ValueError as exc:
+            raise UserError(f"--out {args.out}: {exc}") from None
+    try:
+        bus = open_bus(args)
+    except BusOpenError as exc:
+        raise UserError(str(exc)) from None
+    player = Player(
+        bus,
+        sel.frames,
+        loops=args.loop,
+        spin_s=args.spin,
+        tail_s=args.tail,
+        record=writer.on_message_received if writer is not None else None,
+    )
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        player.stop = True
+
+    old = signal.signal(signal.SIGTERM, on_signal)
+    loops = "for ever" if args.loop is None else f"{args.loop} time(s)"
+    print(
+        f"playing {len(sel.frames)} plant-side frames of {path} "
+        f"({sel.frames[-1][0]:.3f} s) {loops}; Ctrl-C stops",
+        flush=True,
+    )
+    try:
+        res = player.run()
+    finally:
+        signal.signal(signal.SIGTERM, old)
+        bus.shutdown()
+        if writer is not None:
+            writer.stop()
+    summary = res.summary()
+    summary.update(trace=str(path), skipped=sel.skipped, out=str(args.out) if args.out else None)
+    tm = summary["timing"]
+    print(
+        f"sent {res.frames_sent} frames ({res.send_errors} send errors), received "
+        f"{res.frames_received}, {res.loops_done} loop(s), "
+        f"{res.trace_duration_s:.3f} s of trace in {res.wall_time_s:.3f} s"
+    )
+    if tm.get("frames"):
+        print(
+            f"timing error: p50 {tm['p50_ms']:.3f} ms, p99 {tm['p99_ms']:.3f} ms, "
+            f"max {tm['max_ms']:.3f} ms; drift (last vs first {tm['edge_frames']} frames) "
+            f"{tm['drift_ms']:+.3f} ms"
+        )
+    if args.out:
+        print(f"recorded into {args.out}")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(summary, indent=2) + "\n")
+    return 1 if res.send_errors else 0
