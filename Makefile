@@ -4,7 +4,7 @@ VENV := .venv
 VPY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo test lint typecheck pytest bench vcan clean
+.PHONY: venv demo test lint typecheck pytest bench vcan clean faults soak
 
 venv: $(STAMP)
 
@@ -41,3 +41,15 @@ vcan:
 	$$S modprobe vcan && \
 	( ip link show vcan0 >/dev/null 2>&1 || $$S ip link add dev vcan0 type vcan ) && \
 	$$S ip link set up vcan0 && ip -details link show vcan0
+
+# The full fault-injection matrix (hil/campaign.py) over HIL in one UML guest (or the
+# host's vcan0 + vcan1 with FAULTS_UML=): table in out/faults/faults.md and .json.
+FAULTS_UML ?= --uml
+faults: $(STAMP)
+	$(VENV)/bin/wsp faults --out out/faults $(FAULTS_UML)
+
+# 24 h of simulated lockstep HIL (864 000 ticks) through repeated braking runs; RSS of
+# both processes in out/soak/. Not part of `make test`. SOAK_HOURS=0.05 for a quick check.
+SOAK_HOURS ?= 24
+soak: $(STAMP)
+	$(VPY) bench/bench_soak.py --hours $(SOAK_HOURS)

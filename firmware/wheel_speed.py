@@ -13,10 +13,13 @@ Per wheelset j and tick, with dc = new pulses since the last usable reading:
   min(previous speed, that bound): it falls toward zero as 1/t, it is never held.
 
 Stale readings.  A reading delivered as valid whose sample time has advanced by less
-than ``min_advance_us`` (a tenth of a tick: the same latch again) or by more than
-(age + 2) ticks since the previous usable one (a sample from the past, which the 20-bit
-difference reads as a long gap) is WHEEL_STALE: dropped like an invalid one, and the
-core judges the wheelset faulty (firmware.safety).
+than ``min_advance_us`` (a tenth of a tick) since the previous usable one is the same
+latch again (a stuck input stage, a replayed frame): WHEEL_STALE, dropped like an
+invalid one, and the core judges the wheelset faulty (firmware.safety).  An upper bound
+is not tested: a late tick legitimately sees an older interval, and the 20-bit clock
+cannot tell a sample from the past from a long interval anyway.  The caller must call
+``step`` at least once a second, or a gap is ambiguous (the board's timer does; in
+lockstep the plant's Sync does).
 
 Seeding.  The first usable reading after reset (or after a gap of more than
 ``max_gap_ticks`` unusable ticks) only stores the counters.  Its ``sample - edge``
@@ -121,9 +124,8 @@ def update_wheel(st: CoreState, j: int, count: int, edge: int, sample: int, vali
     prev_sample = st.prev_sample[j]
     dc = (count - st.prev_count[j]) & COUNT_MASK  # pulses, 0..4095
     ds = (sample - prev_sample) & CLOCK_MASK  # us, previous sample -> this sample
-    if ds < st.min_advance_us or ds > (st.age[j] + 2) * st.tick_us:
-        # Stale: the same latch again (a stuck input stage, a replayed frame), or a
-        # sample time from before the previous one (read modulo 2**20 as a long gap).
+    if ds < st.min_advance_us:
+        # Stale: the same latch again (a stuck input stage, a replayed frame).
         return drop_reading(st, j) | WHEEL_STALE
     since_prev = st.since_edge[j]  # int32 us, previous latest edge -> previous sample
     k = st.k_pulse[j]  # int64

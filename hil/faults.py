@@ -20,11 +20,13 @@ Kinds, their keys (default) and who injects them:
   lockstep this only costs wall time, in realtime it is latency
 - ``dup:p=P[,dir=D]``  each E2E frame sent twice with probability P (gateway)
 - ``crc:p=P[,dir=D]``  each E2E frame's CRC byte corrupted with probability P (gateway)
-- ``silence:at=S,len=L``  nothing crosses, Sync included, for L s (gateway): in lockstep
-  the board then does not tick, and the plant's valve drivers fall back to fill
-- ``flood:rate=R[,at=S,len=L]``  R random and malformed frames per second on the
-  firmware's bus: wrong DLC, unknown ids, extended ids, remote and error frames, bad
-  CRC on encoder ids, random ids and data (gateway)
+- ``silence:at=S,len=L``  nothing crosses either way for L s but the Sync, which stands
+  for the board's own tick timer (a bus goes silent, the board's timer does not): the
+  board ticks without readings, the valve drivers get no commands (gateway)
+- ``flood:rate=R[,at=S,len=L]``  R random and malformed frames per wall-clock second
+  (the window at/len is in plant time) on the firmware's bus: wrong DLC, unknown ids,
+  extended ids, remote and error frames, bad CRC on encoder ids, random ids and data
+  (gateway)
 - ``stuck:wheel=N,at=S``  encoder N's latch freezes: same count, edge and sample time,
   with a fresh E2E counter and CRC (plant)
 - ``dead:wheel=N,at=S``  encoder N gives no more pulses: count and edge time frozen,

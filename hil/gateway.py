@@ -51,6 +51,7 @@ class FloodGenerator:
 
     def __init__(self, codec: Codec, rng: random.Random) -> None:
         self.rng = rng
+        self.codec = codec
         self.encoder_ids = [codec.frame_id(n) for n in ENCODER_NAMES]
         self.sync_id = codec.frame_id("Sync")
         self.known = {codec.frame_id(n) for n in codec.message_names}
@@ -66,12 +67,19 @@ class FloodGenerator:
             n = r.choice([0, 1, 2, 3, 4, 5, 6, 7]) if aid != self.sync_id else r.choice([0, 1, 8])
             return can.Message(arbitration_id=aid, data=r.randbytes(n), is_extended_id=False)
         if kind == "bad_crc":
-            data = bytearray(r.randbytes(8))
-            # The CRC byte of a random payload is right with p = 1/256: make it wrong.
-            data[0] ^= 0x5A
-            return can.Message(
-                arbitration_id=r.choice(self.encoder_ids), data=bytes(data), is_extended_id=False
-            )
+            # A well-formed reading with random fields, its CRC byte made wrong.
+            j = r.randrange(6)
+            msg = self.codec.make_message(
+                ENCODER_NAMES[j],
+                {"PulseCount": r.randrange(4096), "EdgeTime": r.randrange(1 << 20),
+                 "SampleTime": r.randrange(1 << 20)},
+                scaling=False,
+                counter=r.randrange(16),
+            )  # fmt: skip
+            data = bytearray(msg.data)
+            data[0] ^= r.randrange(1, 256)
+            return can.Message(arbitration_id=msg.arbitration_id, data=bytes(data),
+                               is_extended_id=False)  # fmt: skip
         if kind == "unknown_id":
             return can.Message(
                 arbitration_id=r.choice(self.unknown),
@@ -149,7 +157,7 @@ class Gateway:
         copies = 1
         for f in self.faults:
             if f.kind == "silence":
-                if f.active(self.t):
+                if f.active(self.t) and not (to_fw and msg.arbitration_id == self.sync_id):
                     self._note_onset(f)
                     self.stats["dropped"] += 1
                     return
@@ -172,12 +180,12 @@ class Gateway:
                 copies = 2
             if f.kind == "crc" and self.rng.random() < f.get("p"):
                 self._note_onset(f)
-                data = bytearray(msg.data)
-                if data:
-                    data[0] ^= 1 << self.rng.randrange(8)
+                buf = bytearray(msg.data)
+                if buf:
+                    buf[0] ^= 1 << self.rng.randrange(8)
                     msg = can.Message(
                         arbitration_id=msg.arbitration_id,
-                        data=bytes(data),
+                        data=bytes(buf),
                         is_extended_id=False,
                         timestamp=msg.timestamp,
                     )

@@ -50,7 +50,7 @@ class HilSettings:
     fault: str | None = None  # a hil.faults SPEC: plant on `channel`, firmware on fault_channel
     fault_channel: str = "vcan1"
     fault_seed: int = 1
-    fault_command_timeout_s: float = 0.3  # lockstep wait per tick when frames may be lost
+    fault_command_timeout_s: float = 0.15  # lockstep wait per tick when frames may be lost
 
 
 class HilError(RuntimeError):
@@ -169,8 +169,15 @@ class _SyncWatch(can.Listener):
             self.t = int.from_bytes(bytes(msg.data[2:6]), "little") / 1000.0
 
 
-def _start_firmware(st: HilSettings, sc: Scenario, out: Path, channel: str | None,
-                    log: IO[str], env: dict[str, str], n: int = 0) -> subprocess.Popen[str]:  # fmt: skip
+def _start_firmware(
+    st: HilSettings,
+    sc: Scenario,
+    out: Path,
+    channel: str | None,
+    log: IO[str],
+    env: dict[str, str],
+    n: int = 0,
+) -> subprocess.Popen[str]:
     stats = out / ("firmware_stats.json" if n == 0 else f"firmware_stats_{n}.json")
     fw = subprocess.Popen(
         [

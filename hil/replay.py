@@ -7,9 +7,14 @@ board ticks where the recorded firmware ticked:
 
 * lockstep traces (they have Sync frames): on each Sync, after the encoder frames
   recorded before it. Sync k is answered by the ValveCommand with Tick k.
-* realtime traces (no Sync, or `mode="realtime"`): on each recorded ValveCommand,
-  which marks when the board ticked (its 10 Hz timer), after the encoder frames
-  recorded before it.
+* realtime traces (the commands do not answer Syncs, or `mode="realtime"`): on each
+  recorded ValveCommand, which marks when the board ticked (its 10 Hz timer), after
+  the encoder frames recorded before it. A board short of CPU (a process in an
+  emulated guest) can tick while the last of those frames still wait unread in its
+  socket; where the plain cut does not reproduce the tick's ValveCommand, WspStatus
+  and WspCreep, the last frames are moved to the next tick (smallest move that
+  reproduces all three, with a bounded backtrack), and the tick is counted in
+  `realigned_ticks`. A tick nothing reproduces keeps the plain cut and diverges.
 
 The last ValveCommand of a run is the firmware's safe state (all valves
 de-energised) sent at SIGTERM; it answers no Sync and is checked as such: all zero,
@@ -27,6 +32,7 @@ skipped by id without decoding.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -192,6 +198,13 @@ def _modes(bits: int) -> dict[str, Any]:
     }
 
 
+@functools.lru_cache(maxsize=1)
+def shared_codec() -> Codec:
+    """One Codec per process: parsing the DBC costs about 20 ms, as long as replaying
+    thousands of frames. Replay only reads its layout, never its counters."""
+    return Codec()
+
+
 def make_calibration(path: str | None = None, pulses_per_rev: int | None = None) -> Calibration:
     """The board's calibration as `python -m firmware` builds it from its options."""
     cal = load_calibration(path)
@@ -215,7 +228,7 @@ class Replayer:
         self.calibration = calibration or make_calibration()
         self.controller = controller
         self.strict = strict
-        c = codec or Codec()
+        c = codec or shared_codec()
         self.codec = c
         self.enc_ids = {c.frame_id(f"EncoderReading{j + 1}"): j for j in range(N_WHEELSETS)}
         self.enc_data_ids = [int(c.data_id(f"EncoderReading{j + 1}") or 0) for j in range(6)]

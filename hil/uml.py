@@ -534,6 +534,9 @@ def _init_script(
         "ip link set up dev lo || fail 'lo up'",
         "ip link add dev vcan0 type vcan || fail 'add vcan0'",
         "ip link set up dev vcan0 || fail 'vcan0 up'",
+        # A second bus for `wsp hil --fault`: the firmware's side of the gateway.
+        "ip link add dev vcan1 type vcan || fail 'add vcan1'",
+        "ip link set up dev vcan1 || fail 'vcan1 up'",
         f"cd {q(cwd)} || fail 'cd to the working directory'",
         f"echo {q(marker + ' begin')}",
     ]

@@ -126,7 +126,8 @@ class PlantNode:
         self.bus = bus
         self.plant = plant
         self.codec = Codec()
-        self.counters = AliveCounterChecker()
+        # E2E MaxDeltaCounter 3: a command after one or two lost ones is still fresh.
+        self.counters = AliveCounterChecker(max_delta=3)
         self.valve_id = self.codec.frame_id("ValveCommand")
         h = plant.h
         self.n_tick = int(round(TICK_S / h))
@@ -144,6 +145,7 @@ class PlantNode:
         self.missed_commands = 0
         self.fallbacks = 0
         self.fallback_times_s: list[float] = []
+        self.fallback_after_s: list[float] = []  # time since the last valid command
         self.encoder_faults: list[EncoderFault] = []
         self.quiet_encoders = False
         self.in_fallback = False
@@ -252,13 +254,16 @@ class PlantNode:
             _, no, nc = self.pending.popleft()
             p.set_valves(no, nc)
             self.in_fallback = False
-        if not self.in_fallback and p.n - self.n_last_valid > self.n_fallback + self.n_latency:
+        # Fallback once `fallback_s` has passed since the last valid command arrived
+        # (default 0.2 s: two consecutive tick commands missing or failing their checks).
+        if not self.in_fallback and p.n - self.n_last_valid >= self.n_fallback:
             if any(p.w_no) or any(p.w_nc):
                 p.set_valves([0] * N_BOGIES, [0] * N_BOGIES)
             self.in_fallback = True
             self.fallbacks += 1
             if len(self.fallback_times_s) < 1000:
                 self.fallback_times_s.append(round(p.t, 3))
+                self.fallback_after_s.append(round((p.n - self.n_last_valid) * p.h, 3))
 
     def _advance(self) -> None:
         p = self.plant
@@ -455,6 +460,7 @@ def main(argv: list[str] | None = None) -> int:
         "missed_commands": node.missed_commands,
         "fallbacks": node.fallbacks,
         "fallback_times_s": node.fallback_times_s,
+        "fallback_after_s": node.fallback_after_s,
         "runs": runs,
         "rejected": node.rejected,
         "send_errors": node.send_errors,

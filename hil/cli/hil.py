@@ -28,6 +28,15 @@ def add_subparser(sub: Any) -> None:
         action="store_true",
         help="lockstep: the plant sends only the encoder latch the board reads at each Sync",
     )
+    p.add_argument(
+        "--fault",
+        metavar="SPEC",
+        help="inject a fault between the processes, e.g. loss:p=0.2, dead:wheel=4,at=3, "
+        "kill:at=4,restart=1.0 (grammar: hil/faults.py, README 'Safety and fault "
+        "injection'); the firmware then runs on --fault-channel behind a gateway",
+    )
+    p.add_argument("--fault-channel", default="vcan1", help="the firmware's bus with --fault")
+    p.add_argument("--fault-seed", type=int, default=1, help="random seed of the fault")
     p.set_defaults(func=main)
 
 
@@ -61,12 +70,19 @@ def guest_argv(args: argparse.Namespace) -> list[str]:
         argv += ["--truth-period", str(args.truth_period)]
     if args.tick_latches_only:
         argv.append("--tick-latches-only")
+    if getattr(args, "fault", None):
+        argv += ["--fault", args.fault, "--fault-channel", args.fault_channel]
+        argv += ["--fault-seed", str(args.fault_seed)]
     return argv
 
 
 def main(args: argparse.Namespace) -> int:
     from hil.cli import UserError
 
+    if getattr(args, "fault", None):
+        from hil.faults import parse_spec
+
+        parse_spec(args.fault)  # a bad spec: one `error:` line before anything starts
     if args.uml:
         from hil.uml import run_in_guest
 
@@ -88,9 +104,10 @@ def main(args: argparse.Namespace) -> int:
     if args.interface == "socketcan":
         from hil.vcan import host_has_vcan
 
-        if not host_has_vcan(args.channel):
+        missing = [c for c in (args.channel, args.fault_channel if args.fault else None) if c]
+        if not all(host_has_vcan(c) for c in missing):
             raise UserError(
-                f"no SocketCAN interface {args.channel} on this host: run `make vcan` "
+                f"no SocketCAN interface {' / '.join(missing)} on this host: run `make vcan` "
                 "(Linux with the vcan module), or add --uml to run in a User-Mode Linux guest"
             )
     from hil.hil_run import HilSettings, run_hil
@@ -108,6 +125,9 @@ def main(args: argparse.Namespace) -> int:
             plots=not args.no_plots,
             truth_period_s=args.truth_period,
             tick_latches_only=args.tick_latches_only,
+            fault=args.fault,
+            fault_channel=args.fault_channel,
+            fault_seed=args.fault_seed,
         )
     )
     _print_summary(metrics)
