@@ -4,7 +4,7 @@ VENV := .venv
 VPY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo test lint typecheck pytest bench vcan clean faults soak
+.PHONY: venv demo test lint typecheck pytest bench bench-hil vcan clean faults soak
 
 venv: $(STAMP)
 
@@ -29,8 +29,17 @@ pytest: $(STAMP)
 
 test: lint typecheck pytest
 
+# Speed and memory figures (never in the tests). bench-hil boots the UML guest.
 bench: $(STAMP)
 	$(VPY) bench/bench_plant.py
+	$(VPY) bench/bench_core.py
+	$(VPY) bench/bench_closed_loop.py
+	$(VPY) bench/bench_codec.py
+	$(VPY) bench/bench_replay.py
+	$(VPY) bench/bench_play.py
+
+bench-hil: $(STAMP)
+	$(VPY) bench/bench_hil.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info out

@@ -292,8 +292,13 @@ def _fmt(x: Any) -> str:
     if isinstance(x, bool):
         return "yes" if x else "NO"
     if isinstance(x, float):
-        return f"{x:+.1%}" if abs(x) < 10 else f"{x:.1f}"
+        return f"{x:.1f}"
     return str(x)
+
+
+def _pct(x: Any) -> str:
+    """A ratio minus one (e.g. distance vs off) as a signed percentage."""
+    return "-" if x is None else f"{x:+.1%}"
 
 
 def markdown(rows: list[dict[str, Any]], summary: dict[str, Any]) -> str:
@@ -318,7 +323,7 @@ def markdown(rows: list[dict[str, Any]], summary: dict[str, Any]) -> str:
         lines.append(
             f"| {r['scenario']} | `{r['fault']}` | {det} | {r['detected_by'] or '-'} "
             f"| {_fmt(r['safe_state_reached'])} | {_fmt(r['stopping_distance_m'])} "
-            f"| {_fmt(r['vs_off'])} | {_fmt(r['vs_paper'])} "
+            f"| {_pct(r['vs_off'])} | {_pct(r['vs_paper'])} "
             f"| {','.join(str(x) for x in r['longest_out_of_fill_s'])} "
             f"| {_fmt(r['controller_stayed_up'])} | {_fmt(r['passed'])} |"
         )
