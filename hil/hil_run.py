@@ -205,6 +205,41 @@ def _start_firmware(
     return fw
 
 
+def _start_plant(
+    st: HilSettings,
+    sc: Scenario,
+    out: Path,
+    log: IO[str],
+    env: dict[str, str],
+    extra: list[str],
+) -> subprocess.Popen[str]:
+    """`python -m plant_sim` on the settings' bus (vcan0 also with faults)."""
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "plant_sim",
+            "--scenario",
+            sc.source_path,
+            "--mode",
+            st.mode,
+            "--fallback",
+            str(st.fallback_s),
+            "--stats",
+            str(out / "plant_stats.json"),
+            *(["--truth-period", str(st.truth_period_s)] if st.truth_period_s else []),
+            *(["--tick-latches-only"] if st.tick_latches_only else []),
+            *extra,
+            *_bus_args(st),
+        ],
+        stdout=log,
+        preexec_fn=_child_scheduling,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=env,
+    )
+
+
 def run_hil_fault(st: HilSettings) -> tuple[int, dict[str, Any]]:
     """A run with `st.fault` injected: plant on `st.channel`, firmware on
     `st.fault_channel`, `python -m hil.gateway` between them (network faults), encoder
@@ -277,32 +312,10 @@ def run_hil_fault(st: HilSettings) -> tuple[int, dict[str, Any]]:
         if "gateway: ready" not in line:
             raise HilError(f"gateway did not start (status {gw.poll()}); see {out}/gateway.log")
         fw = _start_firmware(st, sc, out, st.fault_channel, fw_log, env)
-        plant = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "plant_sim",
-                "--scenario",
-                sc.source_path,
-                "--mode",
-                st.mode,
-                "--fallback",
-                str(st.fallback_s),
-                "--command-timeout",
-                str(st.fault_command_timeout_s),
-                "--stats",
-                str(out / "plant_stats.json"),
-                *(["--truth-period", str(st.truth_period_s)] if st.truth_period_s else []),
-                *(["--tick-latches-only"] if st.tick_latches_only else []),
-                *plant_args(faults),
-                *_bus_args(st),
-            ],
-            stdout=plant_log,
-            preexec_fn=_child_scheduling,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env=env,
-        )
+        plant = _start_plant(
+            st, sc, out, plant_log, env,
+            ["--command-timeout", str(st.fault_command_timeout_s), *plant_args(faults)],
+        )  # fmt: skip
         deadline = time.monotonic() + st.timeout_s
         killed_at: float | None = None
         restarted = False
@@ -422,51 +435,8 @@ def run_hil(st: HilSettings) -> tuple[int, dict[str, Any]]:
     t0 = time.monotonic()
     rc_plant = rc_fw = -1
     try:
-        fw = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "firmware",
-                "--mode",
-                st.mode,
-                "--controller",
-                st.controller,
-                "--pulses-per-rev",
-                str(sc.encoders.pulses_per_rev),
-                "--stats",
-                str(out / "firmware_stats.json"),
-                *_bus_args(st),
-            ],
-            stdout=subprocess.PIPE,
-            preexec_fn=_child_scheduling,
-            stderr=fw_log,
-            text=True,
-            env=env,
-        )
-        _wait_ready(fw, 30.0)
-        plant = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "plant_sim",
-                "--scenario",
-                sc.source_path,
-                "--mode",
-                st.mode,
-                "--fallback",
-                str(st.fallback_s),
-                "--stats",
-                str(out / "plant_stats.json"),
-                *(["--truth-period", str(st.truth_period_s)] if st.truth_period_s else []),
-                *(["--tick-latches-only"] if st.tick_latches_only else []),
-                *_bus_args(st),
-            ],
-            stdout=plant_log,
-            preexec_fn=_child_scheduling,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env=env,
-        )
+        fw = _start_firmware(st, sc, out, st.channel, fw_log, env)
+        plant = _start_plant(st, sc, out, plant_log, env, [])
         try:
             rc_plant = plant.wait(st.timeout_s)
         except subprocess.TimeoutExpired:
