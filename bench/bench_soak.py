@@ -35,14 +35,9 @@ GAP_TICKS = 15  # plant_sim.process.REPEAT_GAP_TICKS
 
 
 def rss_kib(pid: int) -> int:
-    try:
-        with open(f"/proc/{pid}/status") as fh:
-            for line in fh:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1])
-    except OSError:
-        pass
-    return 0
+    from plant_sim.process import rss_kib as _rss
+
+    return _rss(pid)
 
 
 def ticks_per_run(scenario: str) -> int:

@@ -29,8 +29,8 @@ from can_dbc import Codec
 from can_dbc.bus import enlarge_receive_buffer, open_bus
 from hil.metrics import compute_metrics
 from hil.offline import run as run_offline
-from hil.trace import read_trace
-from plant_sim.params import load_params
+from hil.trace import TraceRun, read_trace
+from plant_sim.params import WagonParams, load_params
 from plant_sim.scenario import Scenario, load_scenario
 
 
@@ -205,6 +205,23 @@ def _start_firmware(
     return fw
 
 
+def _metrics_from_trace(
+    log_path: Path, out: Path, params: WagonParams, sc: Scenario, plots: bool, label: str
+) -> tuple[TraceRun, dict[str, Any]]:
+    """The recorded trace, and the metrics (and plots) made from its truth frames."""
+    trace = read_trace(log_path)
+    metrics: dict[str, Any] = {}
+    if trace.has_truth:
+        series = trace.series()
+        ideal = run_offline(params, sc, None, ideal=True).series.stopping_distance_m
+        metrics = compute_metrics(series, ideal)
+        if plots:
+            from hil.plots import write_run_plots
+
+            write_run_plots(series, params, out / "plots", label)
+    return trace, metrics
+
+
 def _start_plant(
     st: HilSettings,
     sc: Scenario,
@@ -366,16 +383,9 @@ def run_hil_fault(st: HilSettings) -> tuple[int, dict[str, Any]]:
         plant_log.close()
         gw_log.close()
     wall = time.monotonic() - t0
-    trace = read_trace(out / "trace.log")
-    metrics: dict[str, Any] = {}
-    if trace.has_truth:
-        series = trace.series()
-        ideal = run_offline(params, sc, None, ideal=True).series.stopping_distance_m
-        metrics = compute_metrics(series, ideal)
-        if st.plots:
-            from hil.plots import write_run_plots
-
-            write_run_plots(series, params, out / "plots", f"HIL {st.controller} {st.fault}")
+    trace, metrics = _metrics_from_trace(
+        out / "trace.log", out, params, sc, st.plots, f"HIL {st.controller} {st.fault}"
+    )
     if kill is not None and fw_exits:
         # The killed process's status is -9 by design; the controller "stayed up" when
         # its restart (if any) ran to a clean end.
@@ -454,16 +464,9 @@ def run_hil(st: HilSettings) -> tuple[int, dict[str, Any]]:
         fw_log.close()
         plant_log.close()
     wall = time.monotonic() - t0
-    trace = read_trace(log_path)
-    metrics: dict[str, Any] = {}
-    if trace.has_truth:
-        series = trace.series()
-        ideal = run_offline(params, sc, None, ideal=True).series.stopping_distance_m
-        metrics = compute_metrics(series, ideal)
-        if st.plots:
-            from hil.plots import write_run_plots
-
-            write_run_plots(series, params, out / "plots", f"HIL {st.controller}")
+    trace, metrics = _metrics_from_trace(
+        log_path, out, params, sc, st.plots, f"HIL {st.controller}"
+    )
     metrics.update(
         {
             "controller": st.controller,

@@ -367,10 +367,10 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def rss_kib() -> int:
-    """Resident set size of this process in KiB (Linux /proc), 0 if unknown."""
+def rss_kib(pid: int | str = "self") -> int:
+    """Resident set size of a process (default: this one) in KiB (Linux /proc), 0 if unknown."""
     try:
-        with open("/proc/self/status") as fh:
+        with open(f"/proc/{pid}/status") as fh:
             for line in fh:
                 if line.startswith("VmRSS:"):
                     return int(line.split()[1])
