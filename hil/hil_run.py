@@ -206,19 +206,33 @@ def _start_firmware(
 
 
 def _metrics_from_trace(
-    log_path: Path, out: Path, params: WagonParams, sc: Scenario, plots: bool, label: str
+    log_path: Path, out: Path, params: WagonParams, sc: Scenario, st: HilSettings, label: str
 ) -> tuple[TraceRun, dict[str, Any]]:
-    """The recorded trace, and the metrics (and plots) made from its truth frames."""
+    """The recorded trace, and the metrics (and plots) made from its truth frames,
+    with what identifies the run."""
     trace = read_trace(log_path)
     metrics: dict[str, Any] = {}
     if trace.has_truth:
         series = trace.series()
         ideal = run_offline(params, sc, None, ideal=True).series.stopping_distance_m
         metrics = compute_metrics(series, ideal)
-        if plots:
+        if st.plots:
             from hil.plots import write_run_plots
 
             write_run_plots(series, params, out / "plots", label)
+    metrics.update(
+        {
+            "controller": st.controller,
+            "scenario": sc.name,
+            "scenario_file": sc.source_path,
+            "parameter_file": params.source_path,
+            "mode": st.mode,
+            "interface": st.interface,
+            "channel": st.channel,
+            "frames_recorded": trace.frames,
+            "valve_command_frames": len(trace.valve_commands),
+        }
+    )
     return trace, metrics
 
 
@@ -384,7 +398,7 @@ def run_hil_fault(st: HilSettings) -> tuple[int, dict[str, Any]]:
         gw_log.close()
     wall = time.monotonic() - t0
     trace, metrics = _metrics_from_trace(
-        out / "trace.log", out, params, sc, st.plots, f"HIL {st.controller} {st.fault}"
+        out / "trace.log", out, params, sc, st, f"HIL {st.controller} {st.fault}"
     )
     if kill is not None and fw_exits:
         # The killed process's status is -9 by design; the controller "stayed up" when
@@ -392,18 +406,9 @@ def run_hil_fault(st: HilSettings) -> tuple[int, dict[str, Any]]:
         rc_fw = fw_exits[-1] if "restart" in kill.params else 0
     metrics.update(
         {
-            "controller": st.controller,
-            "scenario": sc.name,
-            "scenario_file": sc.source_path,
-            "parameter_file": params.source_path,
-            "mode": st.mode,
-            "interface": st.interface,
-            "channel": st.channel,
             "fault": st.fault,
             "fault_channel": st.fault_channel,
             "fault_events": events,
-            "frames_recorded": trace.frames,
-            "valve_command_frames": len(trace.valve_commands),
             "wall_time_s": round(wall, 3),
             "firmware_exit": rc_fw,
             "firmware_exits": fw_exits,
@@ -464,20 +469,9 @@ def run_hil(st: HilSettings) -> tuple[int, dict[str, Any]]:
         fw_log.close()
         plant_log.close()
     wall = time.monotonic() - t0
-    trace, metrics = _metrics_from_trace(
-        log_path, out, params, sc, st.plots, f"HIL {st.controller}"
-    )
+    trace, metrics = _metrics_from_trace(log_path, out, params, sc, st, f"HIL {st.controller}")
     metrics.update(
         {
-            "controller": st.controller,
-            "scenario": sc.name,
-            "scenario_file": sc.source_path,
-            "parameter_file": params.source_path,
-            "mode": st.mode,
-            "interface": st.interface,
-            "channel": st.channel,
-            "frames_recorded": trace.frames,
-            "valve_command_frames": len(trace.valve_commands),
             "wall_time_s": round(wall, 3),
             "firmware_exit": rc_fw,
             "plant_exit": rc_plant,
