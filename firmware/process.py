@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import time
@@ -218,7 +219,42 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--calibration", help="calibration TOML (default: firmware/calibration)")
     p.add_argument("--pulses-per-rev", type=int, help="override the calibration's encoder ppr")
     p.add_argument("--stats", type=Path, help="write run statistics (JSON) here at exit")
+    p.add_argument(
+        "--rt-priority",
+        type=_rt_priority,
+        metavar="1-99",
+        help="run the tick loop as SCHED_FIFO at this priority (needs CAP_SYS_NICE or "
+        "an rtprio limit; without them a warning, and the normal policy)",
+    )
     return p
+
+
+def _rt_priority(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if not 1 <= n <= 99:
+        raise argparse.ArgumentTypeError(f"must be an integer from 1 to 99, not {text!r}")
+    return n
+
+
+def set_realtime_priority(priority: int) -> str:
+    """SCHED_FIFO at `priority` for this process; returns the policy now in force.
+
+    A real-time policy is what keeps a Linux board's tick on time when other
+    processes want the CPU (the plant and the recorder on one bench machine); it
+    cannot help against the host descheduling a whole virtual machine."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        print(
+            f"firmware: warning: cannot run as SCHED_FIFO {priority} ({exc}); give the "
+            "process CAP_SYS_NICE or an rtprio limit (ulimit -r) for a steady tick",
+            file=sys.stderr,
+        )
+        return "other"
+    return f"fifo:{priority}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -242,6 +278,8 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     stats: dict[str, Any] = {"mode": args.mode, "controller": args.controller}
+    if args.rt_priority:
+        stats["scheduling"] = set_realtime_priority(args.rt_priority)
     print("firmware: ready", flush=True)
     try:
         if args.mode == "lockstep":
@@ -268,6 +306,7 @@ def main(argv: list[str] | None = None) -> int:
         last_error=node.last_error,
         fault_counters=node.fault_counters(),
         fault_log=node.fault_log,
+        cpu_time_s=round(sum(os.times()[:2]), 3),
     )
     if args.stats:
         args.stats.write_text(json.dumps(stats) + "\n")

@@ -51,6 +51,7 @@ class HilSettings:
     fault_channel: str = "vcan1"
     fault_seed: int = 1
     fault_command_timeout_s: float = 0.15  # lockstep wait per tick when frames may be lost
+    rt_priority: int | None = 50  # realtime mode: the firmware's SCHED_FIFO priority
 
 
 class HilError(RuntimeError):
@@ -192,6 +193,7 @@ def _start_firmware(
             str(sc.encoders.pulses_per_rev),
             "--stats",
             str(stats),
+            *(["--rt-priority", str(st.rt_priority)] if st.mode == "realtime" and st.rt_priority else []),
             *(["--interface", st.interface] if st.interface else []),
             *(["--channel", channel] if channel else []),
         ],

@@ -684,6 +684,7 @@ def run_guest(
         "con0=fd:0,fd:1",
         f"umid={umid}",
         f"uml_dir={work / 'uml'}",
+        *shlex.split(os.environ.get("WSP_UML_KERNEL_ARGS", "")),
     ]
     host_env = {k: v for k, v in os.environ.items() if not k.startswith("LD_")}
     host_env["TMPDIR"] = str(work)  # UML's memory file goes here (and is unlinked)

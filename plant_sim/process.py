@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import time
@@ -464,6 +465,7 @@ def main(argv: list[str] | None = None) -> int:
         "runs": runs,
         "rejected": node.rejected,
         "send_errors": node.send_errors,
+        "cpu_time_s": round(sum(os.times()[:2]), 3),
     }
     if args.stats:
         args.stats.write_text(json.dumps(stats) + "\n")

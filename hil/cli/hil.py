@@ -35,6 +35,14 @@ def add_subparser(sub: Any) -> None:
         "kill:at=4,restart=1.0 (grammar: hil/faults.py, README 'Safety and fault "
         "injection'); the firmware then runs on --fault-channel behind a gateway",
     )
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=50,
+        metavar="0-99",
+        help="realtime mode: run the firmware as SCHED_FIFO at this priority (0: normal "
+        "policy; without the permission the firmware warns and runs normally)",
+    )
     p.add_argument("--fault-channel", default="vcan1", help="the firmware's bus with --fault")
     p.add_argument("--fault-seed", type=int, default=1, help="random seed of the fault")
     p.set_defaults(func=main)
@@ -66,6 +74,7 @@ def guest_argv(args: argparse.Namespace) -> list[str]:
     ]
     if args.no_plots:
         argv.append("--no-plots")
+    argv += ["--rt-priority", str(args.rt_priority)]
     if args.truth_period:
         argv += ["--truth-period", str(args.truth_period)]
     if args.tick_latches_only:
@@ -79,6 +88,8 @@ def guest_argv(args: argparse.Namespace) -> list[str]:
 def main(args: argparse.Namespace) -> int:
     from hil.cli import UserError
 
+    if not 0 <= args.rt_priority <= 99:
+        raise UserError(f"--rt-priority must be from 0 to 99, not {args.rt_priority}")
     if getattr(args, "fault", None):
         from hil.faults import parse_spec
 
@@ -128,6 +139,7 @@ def main(args: argparse.Namespace) -> int:
             fault=args.fault,
             fault_channel=args.fault_channel,
             fault_seed=args.fault_seed,
+            rt_priority=args.rt_priority or None,
         )
     )
     _print_summary(metrics)
