@@ -37,9 +37,9 @@ def synthetic(minutes: float) -> list[PlayFrame]:
     for n in range(n_bursts):
         t = n * 0.01
         for i, aid in enumerate(ENCODERS + TRUTH):
-            frames.append((t + i * 0.0001, aid, bytes(8), 0))
+            frames.append((t + i * 0.0001, aid, bytes(8), 0, 0))
         if n % 10 == 0:
-            frames.append((t + 0.0012, 0x010, bytes(6), 0))
+            frames.append((t + 0.0012, 0x010, bytes(6), 0, 0))
     return frames
 
 
@@ -59,7 +59,7 @@ def play_wsp(frames: list[PlayFrame]) -> dict:
 def play_python_can(frames: list[PlayFrame]) -> dict:
     ch = f"bench-play-{time.monotonic_ns()}"
     tx = can.Bus(interface="virtual", channel=ch)
-    msgs = [can.Message(timestamp=o, arbitration_id=a, data=d) for o, a, d, _f in frames]
+    msgs = [can.Message(timestamp=o, arbitration_id=a, data=d) for o, a, d, _f, _b in frames]
     errors = array("d")
     t_start = time.perf_counter()
     try:

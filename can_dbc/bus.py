@@ -10,6 +10,7 @@ as python-can's own tools do. Nothing here assumes vcan: `socketcan` on can0 or
 from __future__ import annotations
 
 import argparse
+import errno
 from typing import Any
 
 import can
@@ -71,3 +72,71 @@ def enlarge_receive_buffer(bus: can.BusABC, size: int = 8 << 20) -> int:
         except OSError:
             continue
     return int(sock.getsockopt(_socket.SOL_SOCKET, _socket.SO_RCVBUF))
+
+
+try:  # SocketCAN exists on Linux only
+    from can.interfaces.socketcan.socketcan import SocketcanBus, build_can_frame, capture_message
+except ImportError:  # pragma: no cover - not Linux
+    SocketcanBus = None  # type: ignore[assignment,misc]
+
+_TX_BUSY = (errno.EAGAIN, errno.ENOBUFS)
+
+
+class BusIO:
+    """Sending and receiving on a python-can bus, with fewer system calls per frame.
+
+    python-can's `SocketcanBus.send` runs a `select()` and reads the clock for every
+    frame, and `recv` does the same before each `recvmsg`. On a native host that costs
+    microseconds; in an emulated guest (User-Mode Linux, where every system call and
+    every clock read traps to the host, about 15 µs each) it is most of a lockstep
+    tick. On a `SocketcanBus` this sends with one `send()` and drains with one
+    non-blocking `recvmsg()` per frame, using python-can's own frame packing
+    (`build_can_frame`, `capture_message`); a full transmit queue falls back to
+    python-can's `send` with its timeout. On any other bus (virtual, slcan, ...) it
+    simply calls the bus. Kernel-side filters are what filter a SocketCAN bus, so
+    frames read here are the ones `bus.recv` would return.
+
+    The socket is switched to non-blocking; python-can's own `recv` and `send` still
+    work on it (they `select()` first).
+    """
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus = bus
+        self._sock = None
+        self._sock_channel = ""
+        if SocketcanBus is not None and isinstance(bus, SocketcanBus) and bus.channel:
+            self._sock = bus.socket
+            self._sock_channel = bus.channel
+            self._sock.setblocking(False)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Send one frame; raises `can.CanError` as `bus.send` does."""
+        if self._sock is None:
+            self.bus.send(msg, timeout)
+            return
+        try:
+            self._sock.send(build_can_frame(msg))
+        except OSError as exc:
+            if exc.errno not in _TX_BUSY:
+                raise can.CanOperationError(
+                    f"Failed to transmit: {exc.strerror}", exc.errno
+                ) from None
+            self.bus.send(msg, timeout)
+
+    def recv(self, timeout: float | None) -> can.Message | None:
+        """Wait up to `timeout` s for a frame (python-can's `recv`)."""
+        return self.bus.recv(timeout)
+
+    def recv_nowait(self) -> can.Message | None:
+        """A frame already queued, or None at once."""
+        if self._sock is None:
+            return self.bus.recv(0.0)
+        try:
+            msg = capture_message(self._sock)
+        except can.CanOperationError as exc:
+            if exc.error_code in (errno.EAGAIN, errno.EWOULDBLOCK):
+                return None
+            raise
+        if msg is not None and not msg.channel:
+            msg.channel = self._sock_channel
+        return msg

@@ -35,7 +35,7 @@ from typing import Any
 import can
 
 from can_dbc import AliveCounterChecker, Codec, FrameError
-from can_dbc.bus import BusOpenError, add_bus_arguments, enlarge_receive_buffer, open_bus
+from can_dbc.bus import BusIO, BusOpenError, add_bus_arguments, enlarge_receive_buffer, open_bus
 from firmware.board import Board
 from firmware.calibration import CalibrationError, load_calibration
 from firmware.faults import NAMES, STATUS_MASK, describe
@@ -54,6 +54,7 @@ class FirmwareNode:
 
     def __init__(self, bus: can.BusABC, board: Board, controller: str = "paper") -> None:
         self.bus = bus
+        self.io = BusIO(bus)
         self.board = board
         self.controller = controller
         self.codec = Codec()
@@ -146,7 +147,7 @@ class FirmwareNode:
 
     def _send(self, name: str, raw: dict[str, Any]) -> None:
         try:
-            self.bus.send(self.codec.make_message(name, raw, scaling=False), timeout=0.05)
+            self.io.send(self.codec.make_message(name, raw, scaling=False), timeout=0.05)
         except (can.CanError, OSError) as exc:
             self.send_errors += 1
             self.last_error = str(exc)
@@ -156,7 +157,7 @@ class FirmwareNode:
 
     def _recv(self, timeout: float) -> can.Message | None:
         try:
-            return self.bus.recv(timeout)
+            return self.io.recv(timeout) if timeout > 0 else self.io.recv_nowait()
         except (can.CanError, OSError) as exc:
             self.last_error = f"bus receive failed: {exc}"
             self.stop = True
@@ -165,11 +166,11 @@ class FirmwareNode:
     def run_lockstep(self) -> None:
         while not self.stop:
             msg = self._recv(0.1)
-            if msg is None:
-                continue
-            tick_no = self.handle(msg)
-            if tick_no is not None:
-                self.tick(tick_no)
+            while msg is not None:  # then whatever else is queued, without waiting
+                tick_no = self.handle(msg)
+                if tick_no is not None:
+                    self.tick(tick_no)
+                msg = self._recv(0.0)
 
     def run_realtime(self, stats: dict[str, Any]) -> None:
         """Absolute deadlines t0 + k * TICK_S on the monotonic clock."""

@@ -30,7 +30,7 @@ from typing import Any
 import can
 
 from can_dbc import Codec
-from can_dbc.bus import enlarge_receive_buffer
+from can_dbc.bus import BusIO, enlarge_receive_buffer
 from hil.faults import Fault, FaultSet, FaultSpecError, parse_spec
 
 TICK_S = 0.1
@@ -112,15 +112,15 @@ class Gateway:
     def __init__(
         self, plant_bus: can.BusABC, fw_bus: can.BusABC, faults: FaultSet, seed: int = 1
     ) -> None:
-        self.plant_bus = plant_bus
-        self.fw_bus = fw_bus
+        self.plant_bus = BusIO(plant_bus)
+        self.fw_bus = BusIO(fw_bus)
         self.faults = faults.gateway
         self.rng = random.Random(seed)
         self.codec = Codec()
         self.sync_id = self.codec.frame_id("Sync")
         self.e2e_ids = {self.codec.frame_id(n) for n in E2E_NAMES}
         self.t = 0.0  # plant time from the latest Sync
-        self.queue: list[tuple[float, int, can.BusABC, can.Message]] = []
+        self.queue: list[tuple[float, int, BusIO, can.Message]] = []
         self.seq = 0
         self.flood = FloodGenerator(self.codec, self.rng)
         self.flood_credit = 0.0
@@ -200,7 +200,7 @@ class Gateway:
             else:
                 self._send(dest, msg)
 
-    def _send(self, bus: can.BusABC, msg: can.Message) -> None:
+    def _send(self, bus: BusIO, msg: can.Message) -> None:
         try:
             bus.send(msg, timeout=0.05)
             self.stats["forwarded"] += 1
@@ -239,7 +239,7 @@ class Gateway:
 
     def run(self) -> None:
         buses = [(self.plant_bus, True), (self.fw_bus, False)]
-        fds = {b.fileno(): (b, to_fw) for b, to_fw in buses}
+        fds = {b.bus.fileno(): (b, to_fw) for b, to_fw in buses}
         while not self.stop:
             try:
                 ready, _, _ = select.select(list(fds), [], [], self.next_wake())
@@ -251,7 +251,7 @@ class Gateway:
                 bus, to_fw = fds[fd]
                 while True:
                     try:
-                        msg = bus.recv(0.0)
+                        msg = bus.recv_nowait()
                     except (can.CanError, OSError):
                         self.stop = True
                         break

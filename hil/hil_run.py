@@ -26,7 +26,7 @@ from typing import IO, Any
 import can
 
 from can_dbc import Codec
-from can_dbc.bus import enlarge_receive_buffer, open_bus
+from can_dbc.bus import BusIO, enlarge_receive_buffer, open_bus
 from hil.metrics import compute_metrics
 from hil.offline import run as run_offline
 from hil.trace import TraceRun, read_trace
@@ -88,6 +88,7 @@ class BurstRecorder(threading.Thread):
     def __init__(self, bus: can.BusABC, listeners: list[can.Listener], period_s: float = 0.02):
         super().__init__(name="recorder", daemon=True)
         self.bus = bus
+        self.io = BusIO(bus)
         self.listeners = listeners
         self.period_s = period_s
         self._stopping = threading.Event()
@@ -95,7 +96,7 @@ class BurstRecorder(threading.Thread):
 
     def _drain(self) -> None:
         while True:
-            msg = self.bus.recv(0.0)
+            msg = self.io.recv_nowait()
             if msg is None:
                 return
             for listener in self.listeners:
@@ -180,6 +181,7 @@ def _start_firmware(
     n: int = 0,
 ) -> subprocess.Popen[str]:
     stats = out / ("firmware_stats.json" if n == 0 else f"firmware_stats_{n}.json")
+    realtime_fifo = st.mode == "realtime" and st.rt_priority
     fw = subprocess.Popen(
         [
             sys.executable,
@@ -193,7 +195,7 @@ def _start_firmware(
             str(sc.encoders.pulses_per_rev),
             "--stats",
             str(stats),
-            *(["--rt-priority", str(st.rt_priority)] if st.mode == "realtime" and st.rt_priority else []),
+            *(["--rt-priority", str(st.rt_priority)] if realtime_fifo else []),
             *(["--interface", st.interface] if st.interface else []),
             *(["--channel", channel] if channel else []),
         ],

@@ -30,7 +30,7 @@ import can
 from can_dbc import Codec
 from hil.trace import FLAG_ERROR, FLAG_EXTENDED, FLAG_FD, FLAG_REMOTE, RawFrame
 
-PlayFrame = tuple[float, int, bytes, int]  # offset s, id, data, FLAG_* bits
+PlayFrame = tuple[float, int, bytes, int, int]  # offset s, id, data, FLAG_* bits, bus index
 
 
 def plant_ids(codec: Codec | None = None) -> set[int]:
@@ -50,33 +50,40 @@ def select_frames(
     ids: set[int] | None = None,
     from_channel: str | None = None,
     skip_gaps_s: float | None = None,
+    channel_map: dict[str, int] | None = None,
 ) -> Selection:
     """The frames to play (plant-side ids, optionally only from one recorded channel),
     as offsets from the first of them; gaps longer than `skip_gaps_s` are shortened
-    to it (canplayer's -g/-s idea)."""
+    to it (canplayer's -s idea). With `channel_map` (recorded channel -> index of the
+    bus to play it on, canplayer's WRITE=LOG), only frames of the mapped channels are
+    played, each on its bus."""
     ids = plant_ids() if ids is None else ids
     skipped: dict[str, int] = {}
     chosen: list[RawFrame] = []
+    dests: list[int] = []
     for f in raw:
-        if from_channel is not None and f[4] != from_channel:
+        if channel_map is not None and f[4] not in channel_map:
+            skipped["other_channel"] = skipped.get("other_channel", 0) + 1
+        elif from_channel is not None and f[4] != from_channel:
             skipped["other_channel"] = skipped.get("other_channel", 0) + 1
         elif f[3] & (FLAG_ERROR | FLAG_REMOTE) or f[1] not in ids:
             skipped["not_plant_side"] = skipped.get("not_plant_side", 0) + 1
         else:
             chosen.append(f)
+            dests.append(channel_map[f[4]] if channel_map is not None else 0)
     frames: list[PlayFrame] = []
     if chosen:
         t_first = chosen[0][0]
         shift = 0.0
         prev = t_first
-        for ts, aid, data, flags, _ch, _w in chosen:
+        for (ts, aid, data, flags, _ch, _w), dest in zip(chosen, dests, strict=True):
             gap = ts - prev
             if gap < 0:  # a recorder's out-of-order stamp: keep the order, no gap
                 shift += gap
             elif skip_gaps_s is not None and gap > skip_gaps_s:
                 shift += gap - skip_gaps_s
             prev = ts
-            frames.append((ts - t_first - shift, aid, data, flags))
+            frames.append((ts - t_first - shift, aid, data, flags, dest))
     return Selection(frames, skipped)
 
 
@@ -134,7 +141,11 @@ class PlayResult:
 
 
 class Player:
-    """Sends `frames` on `bus` at t0 + offset, `loops` times (None: until stopped)."""
+    """Sends `frames` at t0 + offset, `loops` times (None: until stopped), with
+    `loop_gap_s` of silence between loops, each frame on ``[bus, *more_buses]`` by its
+    bus index. Answers are received from `bus` while waiting, and from `more_buses`
+    without waiting in between (each keeps its kernel receive time stamp, but across
+    buses the recording is only ordered to within that wait)."""
 
     def __init__(
         self,
@@ -148,10 +159,16 @@ class Player:
         tail_s: float = 0.5,
         record: Callable[[can.Message], None] | None = None,
         clock: Callable[[], float] = time.perf_counter,
+        more_buses: list[can.BusABC] | None = None,
     ) -> None:
         if loops is not None and loops < 1:
             raise ValueError(f"loops must be at least 1 (or None for ever), got {loops}")
+        if loop_gap_s < 0:
+            raise ValueError(f"loop_gap_s must be >= 0, got {loop_gap_s}")
         self.bus = bus
+        self.buses = [bus, *(more_buses or [])]
+        if any(not 0 <= f[4] < len(self.buses) for f in frames):
+            raise ValueError(f"a frame's bus index is outside 0..{len(self.buses) - 1}")
         self.frames = frames
         self.loops = loops
         self.loop_gap_s = loop_gap_s
@@ -182,6 +199,11 @@ class Player:
                 res.frames_received += 1
                 if self.record is not None:
                     self.record(msg)
+            for other in self.buses[1:]:
+                while (msg := other.recv(0.0)) is not None:
+                    res.frames_received += 1
+                    if self.record is not None:
+                        self.record(msg)
 
     def run(self) -> PlayResult:
         res = PlayResult()
@@ -193,10 +215,10 @@ class Player:
         t_start = clock()
         t0 = t_start + self.lead_s
         per_loop = len(self.frames)
-        send = self.bus.send
+        sends = [b.send for b in self.buses]
         last_deadline = t0
         try:
-            for deadline, (_off, aid, data, flags) in self._deadlines(t0):
+            for deadline, (_off, aid, data, flags, dest) in self._deadlines(t0):
                 if self.stop:
                     break
                 msg = can.Message(
@@ -211,7 +233,7 @@ class Player:
                     pass
                 t = clock()
                 try:
-                    send(msg)
+                    sends[dest](msg)
                 except (can.CanError, OSError) as exc:
                     res.send_errors += 1
                     res.last_send_error = str(exc)

@@ -37,7 +37,7 @@ from typing import Any
 import can
 
 from can_dbc import AliveCounterChecker, Codec, FrameError
-from can_dbc.bus import BusOpenError, add_bus_arguments, enlarge_receive_buffer, open_bus
+from can_dbc.bus import BusIO, BusOpenError, add_bus_arguments, enlarge_receive_buffer, open_bus
 from plant_sim.errors import PlantInputError
 from plant_sim.params import N_BOGIES, N_WHEELSETS, load_params
 from plant_sim.plant import BAR, Plant
@@ -125,6 +125,7 @@ class PlantNode:
         all_latches: bool = True,
     ) -> None:
         self.bus = bus
+        self.io = BusIO(bus)
         self.plant = plant
         self.codec = Codec()
         # E2E MaxDeltaCounter 3: a command after one or two lost ones is still fresh.
@@ -156,7 +157,7 @@ class PlantNode:
     # ---- frames out
     def _send(self, name: str, signals: dict[str, Any], scaling: bool = True) -> None:
         try:
-            self.bus.send(self.codec.make_message(name, signals, scaling=scaling), timeout=0.05)
+            self.io.send(self.codec.make_message(name, signals, scaling=scaling), timeout=0.05)
         except (can.CanError, OSError):
             self.send_errors += 1
 
@@ -240,7 +241,7 @@ class PlantNode:
 
     def _recv(self, timeout: float) -> can.Message | None:
         try:
-            return self.bus.recv(timeout)
+            return self.io.recv(timeout) if timeout > 0 else self.io.recv_nowait()
         except (can.CanError, OSError):
             self.stop = True
             return None

@@ -32,6 +32,9 @@ CASES = {
 def main(out: Path, names: list[str]) -> int:
     out.mkdir(parents=True, exist_ok=True)
     status: dict[str, int] = {}
+    check = Path(__file__).with_name("busio_check.py")
+    busio = [sys.executable, str(check), str(out / "busio.json")]
+    status["busio"] = subprocess.run(busio, check=False).returncode
     for name in names:
         argv = [sys.executable, "-m", "hil.cli", "hil", *CASES[name], "--out", str(out / name)]
         status[name] = subprocess.run(argv, check=False).returncode

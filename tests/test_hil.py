@@ -44,7 +44,13 @@ def hil_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
     tail = guest_log.read_text()[-3000:] if guest_log.exists() else ""
     assert rc == 0, f"no vcan0 could be had, or the HIL driver failed (status {rc}):\n{tail}"
     status = json.loads((out / "status.json").read_text())
-    assert set(status) == {"paper_lockstep", "off_lockstep", "dry_full_lockstep", "dry_realtime"}
+    assert set(status) == {
+        "busio",
+        "paper_lockstep",
+        "off_lockstep",
+        "dry_full_lockstep",
+        "dry_realtime",
+    }
     return out
 
 
@@ -152,6 +158,23 @@ def test_realtime_run_keeps_its_deadlines(hil_out: Path) -> None:
         abs(m["stopping_distance_m"] - sim["stopping_distance_m"])
         < 0.02 * sim["stopping_distance_m"]
     )
+
+
+def test_busio_reads_and_writes_vcan0_as_python_can_does(hil_out: Path) -> None:
+    """BusIO's one-syscall send and non-blocking drain on a real SocketCAN socket:
+    the same frames as python-can's own recv, filters applied, empty means None."""
+    assert _status(hil_out, "busio") == 0
+    r = json.loads((hil_out / "busio.json").read_text())
+    assert r["fast_path"] is True
+    assert r["empty_nowait"] is None and r["empty_nowait_s"] < 0.05
+    strip = [{k: f[k] for k in ("id", "data", "ext", "rtr", "dlc")} for f in r["fast"]]
+    assert strip == r["sent"]  # every frame, in order; the filtered-out 0x555 is not there
+    assert all(f["channel"] == "vcan0" for f in r["fast"])
+    for fast, plain in zip(r["fast"], r["plain"], strict=True):
+        assert {k: v for k, v in fast.items() if k != "timestamp_age_s"} == {
+            k: v for k, v in plain.items() if k != "timestamp_age_s"
+        }
+        assert 0 <= fast["timestamp_age_s"] < 5  # kernel receive time stamps, wall clock
 
 
 def test_wsp_hil_without_vcan_says_how_to_get_one(tmp_path: Path) -> None:

@@ -84,7 +84,7 @@ def test_frames_arrive_in_order_on_time_and_loop() -> None:
     n = len(sel.frames)
     assert res.frames_sent == len(got) == 2 * n and res.loops_done == 2
     assert [(m.arbitration_id, bytes(m.data)) for m in got[:n]] == [
-        (aid, data) for _o, aid, data, _f in sel.frames
+        (aid, data) for _o, aid, data, _f, _d in sel.frames
     ]
     assert len(recorded) == 2 * n and all(not m.is_rx for m in recorded)
     sent_at = [m.timestamp - recorded[0].timestamp for m in recorded[:n]]
@@ -144,3 +144,67 @@ def test_cli_bad_arguments(tmp_path: Path, capsys) -> None:
     with pytest.raises(SystemExit):
         wsp(["play", str(REALTIME), "-l", "0"])
     assert wsp(["play", str(REALTIME), "--interface", "udp_multicast"]) == 2
+
+
+def test_map_plays_each_recorded_channel_onto_its_bus(tmp_path: Path, capsys) -> None:
+    """canplayer-style WRITE=LOG: frames recorded on `a` go to bus X, on `b` to bus Y,
+    on `c` nowhere."""
+    src = tmp_path / "two.log"
+    lines = [(0.00, "a", 0x101), (0.01, "b", 0x102), (0.02, "c", 0x103), (0.03, "a", 0x010)]
+    src.write_text("".join(f"({1000 + t:.6f}) {ch} {aid:03X}#{'00' * 8}\n" for t, ch, aid in lines))
+    x, y = _channel(), _channel()
+    rx_x = can.Bus(interface="virtual", channel=x)
+    rx_y = can.Bus(interface="virtual", channel=y)
+    try:
+        argv = ["play", str(src), "--interface", "virtual", "--map", f"{x}=a"]
+        argv += ["--map", f"{y}=b", "--tail", "0.0", "--json", str(tmp_path / "t.json")]
+        assert wsp(argv) == 0
+        got_x = [m.arbitration_id for m in iter(lambda: rx_x.recv(0.0), None)]
+        got_y = [m.arbitration_id for m in iter(lambda: rx_y.recv(0.0), None)]
+    finally:
+        rx_x.shutdown()
+        rx_y.shutdown()
+    assert got_x == [0x101, 0x010] and got_y == [0x102]
+    summary = json.loads((tmp_path / "t.json").read_text())
+    assert summary["frames_sent"] == 3 and summary["skipped"] == {"other_channel": 1}
+
+
+@pytest.mark.parametrize(
+    "extra,needle",
+    [
+        (["--map", "novalue"], "expected WRITE=LOG"),
+        (["--map", "x=a", "--map", "y=a"], "mapped twice"),
+        (["--map", "x=a", "--channel", "z"], "drop --channel"),
+        (["--map", "x=zz"], "recorded channels: a"),
+        (["--loop-gap", "-1"], "--loop-gap must be >= 0"),
+    ],
+)
+def test_bad_map_and_loop_gap_are_one_line_errors(tmp_path: Path, capsys, extra, needle) -> None:
+    src = tmp_path / "one.log"
+    src.write_text(f"(1000.000000) a 101#{'00' * 8}\n")
+    try:
+        rc = wsp(["play", str(src), "--interface", "virtual", *extra])
+    except SystemExit as exc:  # argparse's own usage error
+        rc = exc.code
+    err = capsys.readouterr().err
+    assert rc == 2 and needle in err and "Traceback" not in err
+
+
+def test_loop_gap_separates_the_loops() -> None:
+    frames = [(0.0, 0x101, bytes(8), 0, 0), (0.05, 0x102, bytes(8), 0, 0)]
+    ch = _channel()
+    tx = can.Bus(interface="virtual", channel=ch)
+    rx = can.Bus(interface="virtual", channel=ch)
+    try:
+        res = Player(tx, frames, loops=2, loop_gap_s=0.2, tail_s=0.0).run()
+        got = list(iter(lambda: rx.recv(0.0), None))
+    finally:
+        tx.shutdown()
+        rx.shutdown()
+    assert res.frames_sent == 4 and [m.arbitration_id for m in got] == [0x101, 0x102] * 2
+    # loop 2 starts one period (last offset 0.05 s + gap 0.2 s) after loop 1
+    assert got[2].timestamp - got[0].timestamp == pytest.approx(0.25, abs=0.02)
+    with pytest.raises(ValueError, match="loop_gap_s"):
+        Player(tx, frames, loop_gap_s=-0.1)
+    with pytest.raises(ValueError, match="bus index"):
+        Player(tx, [(0.0, 0x101, bytes(8), 0, 1)])

@@ -23,6 +23,16 @@ def _loops(text: str) -> int | None:
     return n
 
 
+def _mapping(text: str) -> tuple[str, str]:
+    write, sep, log = text.partition("=")
+    if not sep or not write or not log or "=" in log:
+        raise argparse.ArgumentTypeError(
+            f"expected WRITE=LOG (bus channel = recorded channel, as canplayer's "
+            f"vcan0=can0), got {text!r}"
+        )
+    return write, log
+
+
 def add_subparser(sub: Any) -> None:
     from can_dbc.bus import add_bus_arguments
 
@@ -42,7 +52,18 @@ def add_subparser(sub: Any) -> None:
         "-l", "--loop", type=_loops, default=1, metavar="N", help="play N times, or 'inf'"
     )
     p.add_argument(
+        "--loop-gap", type=float, default=0.0, metavar="S", help="silence between loops [s]"
+    )
+    p.add_argument(
         "--skip-gaps", type=float, metavar="S", help="shorten gaps longer than S seconds to S"
+    )
+    p.add_argument(
+        "--map",
+        type=_mapping,
+        action="append",
+        metavar="WRITE=LOG",
+        help="play the frames recorded on channel LOG onto bus channel WRITE (canplayer's "
+        "mapping; repeat for several buses, all on --interface); only mapped channels play",
     )
     p.add_argument(
         "--from-channel",
@@ -72,12 +93,33 @@ def main(args: argparse.Namespace) -> int:
         raise UserError("the udp_multicast interface is not supported here; use socketcan")
     if args.skip_gaps is not None and args.skip_gaps < 0:
         raise UserError(f"--skip-gaps must be >= 0, got {args.skip_gaps}")
+    if args.loop_gap < 0:
+        raise UserError(f"--loop-gap must be >= 0, got {args.loop_gap}")
+    channel_map: dict[str, int] | None = None
+    writes: list[str] = []
+    if args.map:
+        if args.channel or args.from_channel:
+            raise UserError("--map names the channels itself; drop --channel / --from-channel")
+        channel_map = {}
+        for write, log in args.map:
+            if log in channel_map:
+                raise UserError(f"--map: recorded channel {log!r} is mapped twice")
+            if write not in writes:
+                writes.append(write)
+            channel_map[log] = writes.index(write)
     if not 0 <= args.spin <= 0.1:
         raise UserError(f"--spin must be 0..0.1 s, got {args.spin}")
     path = trace_in(args.trace)
-    sel = select_frames(read_raw(path), from_channel=args.from_channel, skip_gaps_s=args.skip_gaps)
+    raw = read_raw(path)
+    sel = select_frames(
+        raw, from_channel=args.from_channel, skip_gaps_s=args.skip_gaps, channel_map=channel_map
+    )
     if not sel.frames:
-        raise UserError(f"{path}: no plant-side frames to play ({sel.skipped})")
+        recorded = sorted({f[4] for f in raw if f[4]})
+        raise UserError(
+            f"{path}: no plant-side frames to play ({sel.skipped}); recorded channels: "
+            f"{', '.join(recorded) or 'none named'}"
+        )
     writer: can.Listener | None = None
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -85,13 +127,23 @@ def main(args: argparse.Namespace) -> int:
             writer = can.Logger(str(args.out))
         except ValueError as exc:
             raise UserError(f"--out {args.out}: {exc}") from None
+    buses: list[can.BusABC] = []
     try:
-        bus = open_bus(args)
+        targets: list[str | None] = [*writes] if writes else [None]
+        for write in targets:
+            buses.append(open_bus(args, **({"channel": write} if write else {})))
     except BusOpenError as exc:
+        for b in buses:
+            b.shutdown()
+        if writer is not None:
+            writer.stop()
         raise UserError(str(exc)) from None
+    bus = buses[0]
     player = Player(
         bus,
         sel.frames,
+        more_buses=buses[1:],
+        loop_gap_s=args.loop_gap,
         loops=args.loop,
         spin_s=args.spin,
         tail_s=args.tail,
@@ -112,7 +164,8 @@ def main(args: argparse.Namespace) -> int:
         res = player.run()
     finally:
         signal.signal(signal.SIGTERM, old)
-        bus.shutdown()
+        for b in buses:
+            b.shutdown()
         if writer is not None:
             writer.stop()
     summary = res.summary()
