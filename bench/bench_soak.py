@@ -68,7 +68,8 @@ def soak(args: argparse.Namespace) -> int:
     if "firmware: ready" not in fw.stdout.readline():
         print("soak: the firmware process did not start", file=sys.stderr)
         return 1
-    (out / "rss.jsonl").unlink(missing_ok=True)
+    for stale in ("rss.jsonl", "plant_runs.jsonl", "summary.json"):
+        (out / stale).unlink(missing_ok=True)
     plant = subprocess.Popen(
         [sys.executable, "-m", "plant_sim", "--scenario", args.scenario, "--mode", "lockstep",
          "--repeat", str(runs), "--tick-latches-only", "--truth-period", "1.0",

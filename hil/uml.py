@@ -572,6 +572,34 @@ def _session_members(sid: int) -> list[int]:
     return pids
 
 
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    """The guest gets SIGTERM (which makes UML stop its helpers and exit) when the
+    process that booted it dies, even by SIGKILL: no guest outlives its owner."""
+    import ctypes
+
+    with contextlib.suppress(OSError, AttributeError):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
+
+
+@contextlib.contextmanager
+def _sigterm_unwinds() -> Iterator[None]:
+    """In the main thread, SIGTERM raises SystemExit while the guest runs, so the
+    clean-up below (stop the guest, remove its files) runs as for Ctrl-C."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        raise SystemExit(128 + signum)
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
 def _stop(proc: subprocess.Popen[bytes]) -> None:
     """Stop UML and every helper process it forked (they share its session)."""
     if proc.poll() is None:
@@ -702,12 +730,14 @@ def run_guest(
             cwd=str(work),
             env=host_env,
             start_new_session=True,
+            preexec_fn=_die_with_parent,
         )
         assert proc.stdout is not None
         reader = _Console(proc.stdout, log, marker, None if log_abs else out)
         reader.start()
         try:
-            proc.wait(timeout=timeout_s)
+            with _sigterm_unwinds():
+                proc.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
             timed_out = True
         _stop(proc)

@@ -9,9 +9,15 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
+import signal
+import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
+
+import pytest
 
 from hil import uml
 
@@ -159,3 +165,41 @@ def test_guest_dying_early_is_reported_and_cleaned(tmp_path: Path, capsys) -> No
     assert res.returncode == uml.RC_GUEST_FAILED
     assert "failed before reporting an exit code" in capsys.readouterr().err
     _assert_clean(res)
+
+
+_OWNER = """
+import sys, uuid
+from hil import uml
+uml.uuid.uuid4 = lambda: uuid.UUID(sys.argv[1])  # a umid the test knows beforehand
+uml.run_guest(["sleep", "60"], cwd=sys.argv[2], timeout_s=120)
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_guest_dies_with_the_process_that_booted_it(tmp_path: Path, sig: int) -> None:
+    """SIGTERM unwinds run_guest's clean-up; even SIGKILL of the owner takes the guest
+    down (PR_SET_PDEATHSIG), so no guest outlives a killed test run."""
+    import uuid
+
+    u = uuid.uuid4()
+    owner = subprocess.Popen(
+        [sys.executable, "-c", _OWNER, str(u), str(tmp_path)], cwd=Path(__file__).parent.parent
+    )
+    umid_prefix = f"wsp-{owner.pid}-{u.hex[:10]}"
+    res = uml.GuestResult(0, umid_prefix, None, 0.0, [])
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not _leftovers(res):
+        time.sleep(0.2)
+    assert _leftovers(res), "the guest did not start"
+    time.sleep(1.0)
+    owner.send_signal(sig)
+    owner.wait(30)
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline and _leftovers(res):
+        time.sleep(0.2)
+    left = _leftovers(res)
+    for d in Path(os.environ.get("TMPDIR", "/tmp")).glob(f"{umid_prefix}-*"):
+        if sig == signal.SIGTERM:
+            left.append(f"work directory {d} left behind")
+        shutil.rmtree(d, ignore_errors=True)  # after SIGKILL nobody could remove it
+    assert left == []
