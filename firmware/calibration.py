@@ -72,6 +72,10 @@ class Calibration:
     zero_time_s: float = 2.0
     """s, longest a wheelset may read zero while v_est is above the cut-off (longer than
     a slide under WSP can last); then the encoder is judged faulty."""
+    reference_rank: int = 2
+    """1 or 2: v_max of eq (15) is the fastest (1, the paper) or the second fastest (2)
+    wheelset measured this tick, so that one encoder reading fast (a wrong radius)
+    cannot raise v_est on its own; see default.toml."""
 
 
 # (section, key, kind, low, high, hint).  kind: "int", "float", "floats".
@@ -80,6 +84,7 @@ _FIELDS: tuple[tuple[str, str, str, float, float, str], ...] = (
     ("encoder", "wheel_radius_m", "floats", 0.1, 1.0, "six radii in metres, e.g. 0.46"),
     ("timing", "tick_period_s", "float", 0.01, 0.3, "the tick period in seconds, e.g. 0.1"),
     ("estimator", "a_min_mps2", "float", -10.0, -0.01, "a negative deceleration, e.g. -1.5"),
+    ("estimator", "reference_rank", "int", 1, 2, "1 (fastest wheelset) or 2 (second fastest)"),
     ("logic", "cutoff_speed_kmh", "float", 0.0, 50.0, "a speed in km/h, e.g. 3.0"),
     ("logic", "band_lower_kmh", "floats", 0.0, 400.0, "increasing km/h edges starting at 0"),
     ("logic", "creep_threshold_pct", "floats", 0.01, 50.0, "percent creep per band, e.g. 1.0"),
@@ -201,6 +206,7 @@ def calibration_from_mapping(data: dict[str, Any], source: str = "<mapping>") ->
         wheel_accel_max_mps2=values["wheel_accel_max_mps2"],
         zero_speed_kmh=values["zero_speed_kmh"],
         zero_time_s=values["zero_time_s"],
+        reference_rank=values["reference_rank"],
     )
 
 

@@ -82,6 +82,7 @@ def init(calibration: Calibration, debug: bool = False) -> CoreState:
     # clock, keeping one tick of margin for sampling jitter: (gap + 1) ticks <= 2**20 - 1 tick.
     st.max_gap_ticks = (CLOCK_MOD - 2 * st.tick_us) // st.tick_us
     st.amin_dt = to_fixed(cal.a_min_mps2 * cal.tick_period_s, q)
+    st.reference_rank = 2 if cal.reference_rank == 2 else 1
     st.cutoff = to_fixed(cal.cutoff_speed_kmh / KMH_PER_MPS, q)
     st.band_lower = [to_fixed(b / KMH_PER_MPS, q) for b in cal.band_lower_kmh]
     st.threshold = [to_fixed(p / 100.0, q) for p in cal.creep_threshold_pct]
@@ -139,9 +140,11 @@ def step(state: CoreState, inputs: CoreInputs, outputs: CoreOutputs) -> None:
     out.tick = tick
     st.tick = (tick + 1) & U16_MASK
 
-    # Wheel speeds, plausibility, and eq (15): fastest trusted wheelset measured this tick.
+    # Wheel speeds, plausibility, and eq (15): the fastest trusted wheelset measured this
+    # tick (v_max) and the second fastest (v_2nd); reference_rank picks which one is used.
     faults = 0
     v_max = -1
+    v_2nd = -1
     moving = 1 if st.v_est_ready != 0 and st.v_est >= st.cutoff else 0
     unusable = 0  # bit j: wheelset j unusable or judged faulty this tick
     j = 0
@@ -153,9 +156,16 @@ def step(state: CoreState, inputs: CoreInputs, outputs: CoreOutputs) -> None:
         faults |= bits
         if bits & (WHEEL_INVALID_0 << j):
             unusable |= 1 << j
-        elif fresh[j] != 0 and speed[j] > v_max:
-            v_max = speed[j]
+        elif fresh[j] != 0:
+            s = speed[j]
+            if s > v_max:
+                v_2nd = v_max
+                v_max = s
+            elif s > v_2nd:
+                v_2nd = s
         j += 1
+    if st.reference_rank == 2 and v_2nd >= 0:
+        v_max = v_2nd
 
     # Eq (16)-(17).
     if v_max >= 0:

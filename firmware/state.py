@@ -79,6 +79,8 @@ class CoreState:
       max_gap_ticks   uint8  longest run of unusable readings after which the 20-bit
                              clock can still be differenced (else re-seed)
       amin_dt         int32  Q16.16 m/s, a_min * tick period (negative)
+      reference_rank  uint8  1: v_max is the fastest measured wheelset; 2: the second
+                             fastest (the fastest when only one was measured)
       cutoff          int32  Q16.16 m/s, WSP off below it
       band_lower[n]   int32  Q16.16 m/s, lower edge of each Table 2 band
       threshold[n]    int32  Q16, creep threshold of each band
@@ -118,6 +120,7 @@ class CoreState:
         "tick_us",
         "max_gap_ticks",
         "amin_dt",
+        "reference_rank",
         "cutoff",
         "band_lower",
         "threshold",
@@ -155,6 +158,7 @@ class CoreState:
         self.tick_us: int = 0
         self.max_gap_ticks: int = 0
         self.amin_dt: int = 0
+        self.reference_rank: int = 1
         self.cutoff: int = 0
         self.band_lower: list[int] = []
         self.threshold: list[int] = []

@@ -11,6 +11,7 @@ process).
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -69,9 +70,15 @@ def run(
     scenario: Scenario,
     controller: ValveController | None,
     ideal: bool = False,
+    plant_hook: Callable[[Plant], None] | None = None,
 ) -> RunResult:
-    """Run one scenario to standstill (or max time). `controller` None means `off`."""
+    """Run one scenario to standstill (or max time). `controller` None means `off`.
+
+    `plant_hook` is called with the new plant before the first step (e.g. to attach a
+    plant_sim.process.EncoderFault, as the HIL plant process does)."""
     plant = Plant(params, scenario, ideal=ideal)
+    if plant_hook is not None:
+        plant_hook(plant)
     ctl = controller or OffController()
     h = scenario.run.time_step_s
     n_tick = int(round(TICK_S / h))

@@ -122,7 +122,9 @@ class FloatCore:
         cutoff_kmh: float = 3.0,
         bands_kmh: tuple[float, ...] = (0.0, 12.0, 30.0, 70.0),
         thr_pct: tuple[float, ...] = (3.5, 1.8, 1.2, 1.0),
+        reference_rank: int = 2,
     ) -> None:
+        self.reference_rank = reference_rank
         self.pitch = [2.0 * math.pi * r / ppr for r in radii]
         self.tick_s = tick_s
         tick_us = round(tick_s * 1e6)
@@ -202,7 +204,9 @@ class FloatCore:
         measured = [self._wheel(j, counts[j], edges[j], samples[j], valids[j]) for j in range(6)]
         fresh_speeds = [self.speed[j] for j in range(6) if measured[j]]
         if fresh_speeds:
-            v_max = max(fresh_speeds)  # eq (15)
+            ranked = sorted(fresh_speeds)
+            # eq (15): the fastest, or with reference_rank 2 the second fastest
+            v_max = ranked[-2] if self.reference_rank == 2 and len(ranked) > 1 else ranked[-1]
             if not self.v_ready:
                 self.v_est = v_max
             else:

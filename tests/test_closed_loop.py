@@ -193,6 +193,7 @@ def compare_with_float(r: Runs) -> Agreement:
         cal.cutoff_speed_kmh,
         cal.band_lower_kmh,
         cal.creep_threshold_pct,
+        cal.reference_rank,
     )
     edges = ref.bands[1:] + [ref.cutoff]
     agg = Agreement()

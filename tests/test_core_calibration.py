@@ -17,6 +17,7 @@ wheel_radius_m = [0.46, 0.46, 0.46, 0.46, 0.46, 0.46]
 tick_period_s = 0.1
 [estimator]
 a_min_mps2 = -1.5
+reference_rank = 2
 [logic]
 cutoff_speed_kmh = 3.0
 band_lower_kmh = [0.0, 12.0, 30.0, 70.0]
@@ -86,6 +87,8 @@ BAD = [
     ),
     ("tick_period_s = 0.1", 'tick_period_s = "0.1"', "timing.tick_period_s", "number"),
     ("a_min_mps2 = -1.5", "a_min_mps2 = 1.5", "estimator.a_min_mps2", "out of range"),
+    ("reference_rank = 2", "reference_rank = 3", "estimator.reference_rank", "out of range"),
+    ("reference_rank = 2", "reference_rank = 1.5", "estimator.reference_rank", "integer"),
     ("[0.0, 12.0, 30.0, 70.0]", "[0.0, 30.0, 12.0, 70.0]", "logic.band_lower_kmh", "not above"),
     ("[0.0, 12.0, 30.0, 70.0]", "[5.0, 12.0, 30.0, 70.0]", "logic.band_lower_kmh", "starts at"),
     ("[3.5, 1.8, 1.2, 1.0]", "[3.5, 1.8, 1.2]", "logic.creep_threshold_pct", "3 values"),

@@ -100,19 +100,39 @@ def test_speed_uses_edge_to_edge_time() -> None:
     assert_clean(st, out)
 
 
-def test_per_wheel_radius() -> None:
+@pytest.mark.parametrize("rank,reference_r", [(1, 0.50), (2, 0.48)])
+def test_per_wheel_radius(rank: int, reference_r: float) -> None:
     cal = load_calibration()
     from dataclasses import replace
 
-    cal = replace(cal, wheel_radius_m=(0.40, 0.42, 0.44, 0.46, 0.48, 0.50))
+    cal = replace(cal, wheel_radius_m=(0.40, 0.42, 0.44, 0.46, 0.48, 0.50), reference_rank=rank)
     st, inp, out = init(cal, debug=True), CoreInputs(), CoreOutputs()
     for k in range(3):
         set_all(inp, 100 * k, 100_000 * k + 99_000, 100_000 * k + 100_000)
         step(st, inp, out)
-    # v = 100 pulses * 2 pi R / 100 / 0.1 s = 2 pi R * 10
+    # 100 pulses a tick: v = 100 * (2 pi R / 100) / 0.1 s = 20 pi R m/s
     for j, r in enumerate(cal.wheel_radius_m):
         assert abs(out.wheel_speed[j] - 20 * math.pi * r * Q) <= 1
-    assert abs(out.v_est - 20 * math.pi * 0.50 * Q) <= 1  # fastest wheel: 31.415927 m/s
+    # eq (15): the fastest wheelset (rank 1: 31.4159 m/s) or the second (rank 2: 30.1593)
+    assert abs(out.v_est - 20 * math.pi * reference_r * Q) <= 1
+
+
+def test_one_fast_encoder_cannot_raise_v_est_with_rank_2() -> None:
+    """Wheelset 0 reads 5 % fast (105 pulses a tick against 100): with the paper's
+    fastest-wheel reference v_est follows it and the others show 4.8 % creep (above
+    every Table 2 threshold); with rank 2 v_est stays at the true 20 pi 0.46 m/s."""
+    from dataclasses import replace
+
+    for rank, v_expected, creep_others in ((1, 1.05, 1 - 1 / 1.05), (2, 1.0, 0.0)):
+        cal = replace(load_calibration(), reference_rank=rank)
+        st, inp, out = init(cal, debug=True), CoreInputs(), CoreOutputs()
+        for k in range(3):
+            set_all(inp, 100 * k, 100_000 * k + 99_000, 100_000 * k + 100_000)
+            inp.pulse_count[0] = (105 * k) & 0xFFF
+            step(st, inp, out)
+        assert abs(out.v_est - v_expected * 20 * math.pi * 0.46 * Q) <= 2, rank
+        for j in range(1, 6):
+            assert abs(out.creep[j] / 65536 - creep_others) < 1e-3, (rank, j)
 
 
 def test_locked_wheel_reads_slowing_toward_zero() -> None:

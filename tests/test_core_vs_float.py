@@ -127,7 +127,7 @@ def run_and_compare(sc: Scenario) -> tuple[int, int, int]:
         safety_timer_s=20.0,
     )
     st: CoreState = init(cal, debug=True)
-    ref = FloatCore(sc.radii, sc.ppr)
+    ref = FloatCore(sc.radii, sc.ppr, reference_rank=cal.reference_rank)
     speeds = wheel_speeds(sc)
     encs = [
         EncoderSim(sc.radii[j], sc.ppr, sc.clock_offsets[j], sc.count_offsets[j],

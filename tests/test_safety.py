@@ -189,3 +189,47 @@ def test_no_false_detection_on_fault_free_scenarios(path: str) -> None:
             runs[b] = runs[b] + 1 if no[b] or nc[b] else 0
             best[b] = max(best[b], runs[b])
     assert max(best) * 2 <= ctl.board.state.safety_ticks
+
+
+def _closed_loop(name: str, rank: int, fault: str | None) -> tuple[float, float]:
+    """(stopping distance with the paper controller at `rank` and the encoder fault,
+    stopping distance with the WSP off), in-process."""
+    from dataclasses import replace
+
+    from firmware.board import Board
+    from hil.offline import run
+    from hil.paper_controller import PaperController, calibration_for
+    from plant_sim.params import load_params
+    from plant_sim.process import EncoderFault
+    from plant_sim.scenario import load_scenario
+
+    sc = load_scenario(name)
+    params = load_params(sc.wagon)
+    cal = replace(calibration_for(sc, None), reference_rank=rank)
+    hook = (lambda p: EncoderFault(fault).attach(p)) if fault else None
+    d = run(params, sc, PaperController(Board(cal)), plant_hook=hook).series.stopping_distance_m
+    d_off = run(params, sc, None).series.stopping_distance_m
+    return d, d_off
+
+
+@pytest.mark.parametrize("name", ["paper-dry-loaded", "dry-loaded-30"])
+def test_one_encoder_reading_fast_cannot_make_braking_worse(name: str) -> None:
+    """Dry rail, wheelset 3's encoder counts 5 % fast (its radius 5 % smaller than
+    calibrated). The paper's fastest-wheel reference (rank 1) then sees creep on every
+    other wheelset and releases every bogie until the safety timer: the stop is more
+    than 5 % longer than with the WSP off. With rank 2 (the default) it is not."""
+    assert load_calibration().reference_rank == 2
+    d1, d_off = _closed_loop(name, 1, "radius:wheel=3,scale=1.05")
+    d2, _ = _closed_loop(name, 2, "radius:wheel=3,scale=1.05")
+    assert d1 > 1.05 * d_off  # the failure mode exists ...
+    assert d2 <= 1.01 * d_off  # ... and rank 2 removes it
+
+
+@pytest.mark.parametrize("name", ["paper-degraded-loaded", "adhesion-drop-loaded"])
+def test_rank_2_keeps_the_fault_free_wsp_gain(name: str) -> None:
+    """Fault-free degraded rail: the second-fastest reference stops within 0.5 % of
+    the paper's fastest-wheel reference, both far shorter than with the WSP off."""
+    d1, d_off = _closed_loop(name, 1, None)
+    d2, _ = _closed_loop(name, 2, None)
+    assert abs(d2 - d1) <= 0.005 * d1
+    assert d2 < 0.75 * d_off
