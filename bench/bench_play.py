@@ -1,6 +1,7 @@
 """Playback timing of `wsp play` over a long synthetic trace (python-can virtual bus).
 
-Usage: .venv/bin/python bench/bench_play.py [--minutes M] [--python-can]
+Usage: .venv/bin/python bench/bench_play.py [--minutes M] [--python-can] [--spin S]
+       [--rt-priority N]
 
 The trace has the frame pattern of a default-rate HIL run: every 10 ms the six
 encoder readings and five truth frames in a burst (~0.1 ms apart), every 100 ms a
@@ -43,12 +44,12 @@ def synthetic(minutes: float) -> list[PlayFrame]:
     return frames
 
 
-def play_wsp(frames: list[PlayFrame]) -> dict:
+def play_wsp(frames: list[PlayFrame], spin_s: float = 0.002) -> dict:
     ch = f"bench-play-{time.monotonic_ns()}"
     tx = can.Bus(interface="virtual", channel=ch)
     rx = can.Bus(interface="virtual", channel=ch, receive_own_messages=False)
     try:
-        res = Player(tx, frames, tail_s=0.0).run()
+        res = Player(tx, frames, tail_s=0.0, spin_s=spin_s).run()
     finally:
         tx.shutdown()
         rx.shutdown()
@@ -87,9 +88,19 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--minutes", type=float, default=1.0, help="trace length (default 1)")
     p.add_argument("--python-can", action="store_true", help="also time can.MessageSync")
+    p.add_argument("--spin", type=float, default=0.002, help="Player spin before a frame [s]")
+    p.add_argument(
+        "--rt-priority", type=int, default=0, help="run as SCHED_FIFO at this priority (0: no)"
+    )
     args = p.parse_args()
+    policy = "normal policy"
+    if args.rt_priority:
+        from firmware.scheduling import set_realtime_priority
+
+        policy = set_realtime_priority(args.rt_priority, "bench_play")
+    print(f"scheduling: {policy}, spin {args.spin * 1e3:g} ms")
     frames = synthetic(args.minutes)
-    show("wsp play (Player)", play_wsp(frames))
+    show("wsp play (Player)", play_wsp(frames, args.spin))
     if args.python_can:
         show("python-can MessageSync", play_python_can(frames))
     print("targets: p99 <= 0.5 ms, no drift")

@@ -39,6 +39,7 @@ from can_dbc.bus import BusIO, BusOpenError, add_bus_arguments, enlarge_receive_
 from firmware.board import Board
 from firmware.calibration import CalibrationError, load_calibration
 from firmware.faults import NAMES, STATUS_MASK, describe
+from firmware.scheduling import set_realtime_priority
 from firmware.state import N_BOGIES, N_WHEELSETS
 
 TICK_S = 0.1
@@ -240,24 +241,6 @@ def _rt_priority(text: str) -> int:
     return n
 
 
-def set_realtime_priority(priority: int) -> str:
-    """SCHED_FIFO at `priority` for this process; returns the policy now in force.
-
-    A real-time policy is what keeps a Linux board's tick on time when other
-    processes want the CPU (the plant and the recorder on one bench machine); it
-    cannot help against the host descheduling a whole virtual machine."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (OSError, AttributeError) as exc:
-        print(
-            f"firmware: warning: cannot run as SCHED_FIFO {priority} ({exc}); give the "
-            "process CAP_SYS_NICE or an rtprio limit (ulimit -r) for a steady tick",
-            file=sys.stderr,
-        )
-        return "other"
-    return f"fifo:{priority}"
-
-
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -280,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     stats: dict[str, Any] = {"mode": args.mode, "controller": args.controller}
     if args.rt_priority:
-        stats["scheduling"] = set_realtime_priority(args.rt_priority)
+        stats["scheduling"] = set_realtime_priority(args.rt_priority, "firmware")
     print("firmware: ready", flush=True)
     try:
         if args.mode == "lockstep":

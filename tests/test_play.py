@@ -208,3 +208,20 @@ def test_loop_gap_separates_the_loops() -> None:
         Player(tx, frames, loop_gap_s=-0.1)
     with pytest.raises(ValueError, match="bus index"):
         Player(tx, [(0.0, 0x101, bytes(8), 0, 1)])
+
+
+def test_play_leaves_the_calling_process_scheduling_as_it_was(tmp_path: Path) -> None:
+    """`wsp play` runs under SCHED_FIFO when it may, and puts the caller's policy back
+    (the CLI can run inside a longer-lived process, such as this test session)."""
+    import os
+
+    before = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+    src = tmp_path / "one.log"
+    src.write_text(f"(1000.000000) a 101#{'00' * 8}\n")
+    js = tmp_path / "t.json"
+    argv = ["play", str(src), "--interface", "virtual", "--channel", _channel()]
+    assert wsp([*argv, "--tail", "0", "--json", str(js)]) == 0
+    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
+    summary = json.loads(js.read_text())
+    assert summary["scheduling"] in ("fifo:50", "other")
+    assert summary["spin_s"] == (0.0003 if summary["scheduling"] == "fifo:50" else 0.002)

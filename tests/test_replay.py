@@ -285,3 +285,33 @@ def test_bad_frames_are_counted_not_fed(tmp_path: Path) -> None:
     frames[i] = (ts, aid, bytes([data[0] ^ 0xFF]) + data[1:], flags, ch, w)
     res = replay_file(write_candump(tmp_path / "crc.log", frames))
     assert res.rejected == {"CrcError": 1, "counter_wrong_sequence": 1}
+
+
+def _late_read(frames: list[RawFrame], n_moved: int) -> tuple[list[RawFrame], int]:
+    """The realtime reference as a board short of CPU would have left it: at a tick in
+    mid-run, the first `n_moved` encoder frames after its ValveCommand were already in
+    the recorder (so recorded before the command) but not yet read by the board. Returns
+    the reordered frames and the index of that tick's ValveCommand."""
+    vcs = [i for i, f in enumerate(frames) if f[1] == 0x020]
+    i_vc = vcs[len(vcs) // 2]
+    after = [i for i in range(i_vc + 1, vcs[len(vcs) // 2 + 1]) if 0x101 <= frames[i][1] <= 0x106]
+    moved = after[:n_moved]
+    rest = [f for i, f in enumerate(frames) if i not in moved]
+    at = rest.index(frames[i_vc])
+    return rest[:at] + [frames[i] for i in moved] + rest[at:], i_vc
+
+
+def test_frames_the_board_read_late_are_realigned_to_the_next_tick(monkeypatch) -> None:
+    from hil import replay as replay_mod
+
+    frames = read_raw(DATA / REALTIME[0])
+    base = replay_mod.Replayer(strict=True).replay(frames, mode="realtime")
+    assert base.identical and base.realigned_ticks == 0
+    late, _ = _late_read(frames, 3)
+    res = replay_mod.Replayer(strict=True).replay(late, mode="realtime")
+    assert res.identical, res.first_divergence or res.first_status_mismatch
+    assert res.realigned_ticks == 1 and res.ticks == base.ticks
+    # without realignment the same trace does not reproduce that tick's outputs
+    monkeypatch.setattr(replay_mod, "REALIGN_MAX_FRAMES", 0)
+    plain = replay_mod.Replayer(strict=True).replay(late, mode="realtime")
+    assert not plain.identical and plain.realigned_ticks == 0

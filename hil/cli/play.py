@@ -4,6 +4,7 @@ for driving an external controller, and record what comes back."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import signal
 from pathlib import Path
@@ -72,7 +73,18 @@ def add_subparser(sub: Any) -> None:
         "where they go: e.g. --from-channel vcan0 --channel can0)",
     )
     p.add_argument(
-        "--spin", type=float, default=0.002, metavar="S", help="busy-wait S before each frame"
+        "--spin",
+        type=float,
+        metavar="S",
+        help="busy-wait S before each frame (default 0.3 ms under SCHED_FIFO, else 2 ms)",
+    )
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=50,
+        metavar="0-99",
+        help="run as SCHED_FIFO at this priority for steady timing (0: normal policy; "
+        "without CAP_SYS_NICE or an rtprio limit: a warning and the normal policy)",
     )
     p.add_argument(
         "--tail", type=float, default=0.5, metavar="S", help="keep recording S after the end"
@@ -107,8 +119,10 @@ def main(args: argparse.Namespace) -> int:
             if write not in writes:
                 writes.append(write)
             channel_map[log] = writes.index(write)
-    if not 0 <= args.spin <= 0.1:
+    if args.spin is not None and not 0 <= args.spin <= 0.1:
         raise UserError(f"--spin must be 0..0.1 s, got {args.spin}")
+    if not 0 <= args.rt_priority <= 99:
+        raise UserError(f"--rt-priority must be from 0 to 99, not {args.rt_priority}")
     path = trace_in(args.trace)
     raw = read_raw(path)
     sel = select_frames(
@@ -139,13 +153,22 @@ def main(args: argparse.Namespace) -> int:
             writer.stop()
         raise UserError(str(exc)) from None
     bus = buses[0]
+    from firmware.scheduling import realtime_priority
+
+    scheduling = contextlib.ExitStack()  # closed in the finally below
+    policy = "other"
+    if args.rt_priority:
+        policy = scheduling.enter_context(realtime_priority(args.rt_priority, "wsp play"))
+    # Under SCHED_FIFO a wake-up is on time, so a short spin suffices; a long one would
+    # keep the CPU busy at real-time priority and run into the kernel's RT throttling.
+    spin = args.spin if args.spin is not None else (0.0003 if policy != "other" else 0.002)
     player = Player(
         bus,
         sel.frames,
         more_buses=buses[1:],
         loop_gap_s=args.loop_gap,
         loops=args.loop,
-        spin_s=args.spin,
+        spin_s=spin,
         tail_s=args.tail,
         record=writer.on_message_received if writer is not None else None,
     )
@@ -163,13 +186,20 @@ def main(args: argparse.Namespace) -> int:
     try:
         res = player.run()
     finally:
+        scheduling.close()
         signal.signal(signal.SIGTERM, old)
         for b in buses:
             b.shutdown()
         if writer is not None:
             writer.stop()
     summary = res.summary()
-    summary.update(trace=str(path), skipped=sel.skipped, out=str(args.out) if args.out else None)
+    summary.update(
+        trace=str(path),
+        skipped=sel.skipped,
+        out=str(args.out) if args.out else None,
+        scheduling=policy,
+        spin_s=spin,
+    )
     tm = summary["timing"]
     print(
         f"sent {res.frames_sent} frames ({res.send_errors} send errors), received "
