@@ -471,6 +471,7 @@ class GuestResult:
     total_s: float
     console_tail: list[str]
     timed_out: bool = False
+    pid: int = 0  # of the UML kernel process; its helpers share its session id
 
 
 def _guest_env(env: dict[str, str] | None) -> dict[str, str]:
@@ -750,7 +751,7 @@ def run_guest(
                 f"wsp-uml: guest command timed out after {timeout_s:g} s; killed.",
                 file=sys.stderr,
             )
-            return GuestResult(RC_TIMEOUT, umid, boot_s, total, tail, timed_out=True)
+            return GuestResult(RC_TIMEOUT, umid, boot_s, total, tail, True, proc.pid)
         try:
             rc = int(rc_file.read_text().strip())
         except (OSError, ValueError):
@@ -761,8 +762,8 @@ def run_guest(
             )
             for line in tail[-25:]:
                 print(f"  | {line}", file=sys.stderr)
-            return GuestResult(RC_GUEST_FAILED, umid, boot_s, total, tail)
-        return GuestResult(rc, umid, boot_s, total, tail)
+            return GuestResult(RC_GUEST_FAILED, umid, boot_s, total, tail, False, proc.pid)
+        return GuestResult(rc, umid, boot_s, total, tail, False, proc.pid)
     finally:
         # Also reached on KeyboardInterrupt or any other exception while waiting.
         if proc is not None:

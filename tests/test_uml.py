@@ -87,8 +87,9 @@ sys.exit(rc)
 
 
 def _leftovers(res: uml.GuestResult) -> list[str]:
-    """Live host processes that belong to that guest (matched by umid or kernel path)."""
-    kernel = str(uml.cache_dir() / "bin" / "linux.uml")
+    """Live host processes that belong to that guest: its kernel (umid on the command
+    line) and every process in the kernel's session (UML's helpers). Another guest
+    running on the machine at the same time (a soak, a second test run) is not one."""
     found = []
     for entry in os.listdir("/proc"):
         if not entry.isdigit():
@@ -102,7 +103,8 @@ def _leftovers(res: uml.GuestResult) -> list[str]:
         comm = stat[stat.find("(") + 1 : stat.rfind(")")]
         if state == "Z":
             continue
-        if res.umid in cmdline or kernel in cmdline or comm in ("linux.uml", "uml-userspace"):
+        sid = int(stat[stat.rfind(")") + 2 :].split()[3])
+        if res.umid in cmdline or (res.pid and sid == res.pid):
             found.append(f"{entry} {comm} {cmdline[:120]}")
     return found
 
@@ -191,6 +193,11 @@ def test_guest_dies_with_the_process_that_booted_it(tmp_path: Path, sig: int) ->
     while time.monotonic() < deadline and not _leftovers(res):
         time.sleep(0.2)
     assert _leftovers(res), "the guest did not start"
+    kernel_pid = int(_leftovers(res)[0].split()[0])  # found by umid: the UML kernel
+    res = uml.GuestResult(0, umid_prefix, None, 0.0, [], pid=kernel_pid)
+    while time.monotonic() < deadline and len(_leftovers(res)) < 2:
+        time.sleep(0.2)
+    assert len(_leftovers(res)) > 1  # the kernel and its helpers, by session
     time.sleep(1.0)
     owner.send_signal(sig)
     owner.wait(30)
