@@ -72,6 +72,10 @@ class Calibration:
     zero_time_s: float = 2.0
     """s, longest a wheelset may read zero while v_est is above the cut-off (longer than
     a slide under WSP can last); then the encoder is judged faulty."""
+    no_recovery_time_s: float = 1.0
+    """s, longest a wheelset of a bogie out of fill may show creep above the threshold
+    while the bogie's other wheelset rolls (creep below a quarter of it); then its
+    encoder is judged faulty (WHEEL_NO_RECOVERY)."""
     reference_rank: int = 2
     """1 or 2: v_max of eq (15) is the fastest (1, the paper) or the second fastest (2)
     wheelset measured this tick, so that one encoder reading fast (a wrong radius)
@@ -92,6 +96,7 @@ _FIELDS: tuple[tuple[str, str, str, float, float, str], ...] = (
     ("safety", "wheel_accel_max_mps2", "float", 5.0, 1000.0, "an acceleration, e.g. 60.0"),
     ("safety", "zero_speed_kmh", "float", 0.1, 20.0, "a speed in km/h, e.g. 1.8"),
     ("safety", "zero_time_s", "float", 0.2, 20.0, "a time in seconds, e.g. 2.0"),
+    ("safety", "no_recovery_time_s", "float", 0.2, 20.0, "a time in seconds, e.g. 1.0"),
 )
 
 
@@ -206,6 +211,7 @@ def calibration_from_mapping(data: dict[str, Any], source: str = "<mapping>") ->
         wheel_accel_max_mps2=values["wheel_accel_max_mps2"],
         zero_speed_kmh=values["zero_speed_kmh"],
         zero_time_s=values["zero_time_s"],
+        no_recovery_time_s=values["no_recovery_time_s"],
         reference_rank=values["reference_rank"],
     )
 

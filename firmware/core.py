@@ -37,11 +37,19 @@ from firmware.faults import (
     N_FAULT_BITS,
     NO_VALID_WHEEL,
     NOT_READY,
+    WHEEL_FAULTY_MASK,
+    WHEEL_FAULTY_SHIFT,
     WHEEL_INVALID_0,
     WIDTH_VIOLATION,
 )
 from firmware.fixed import CLOCK_MOD, I32_MAX, Q16_ONE, U16_MASK, US_PER_S, to_fixed, violations_i32
-from firmware.safety import bogie_faults, bogie_guard, check_wheel, standstill_reset
+from firmware.safety import (
+    bogie_faults,
+    bogie_guard,
+    check_recovery,
+    check_wheel,
+    standstill_reset,
+)
 from firmware.slide_logic import (
     BOGIE_FILL,
     BOGIE_HOLD,
@@ -91,6 +99,7 @@ def init(calibration: Calibration, debug: bool = False) -> CoreState:
     st.jump_max = to_fixed(cal.wheel_accel_max_mps2 * cal.tick_period_s, q)
     st.zero_speed = to_fixed(cal.zero_speed_kmh / KMH_PER_MPS, q)
     st.zero_ticks = max(1, round(cal.zero_time_s / cal.tick_period_s))
+    st.norec_ticks = max(1, round(cal.no_recovery_time_s / cal.tick_period_s))
     # A fresh latch is at least a tenth of a tick newer than the previous one.
     st.min_advance_us = max(1, st.tick_us // 10)
     st.debug = bool(debug)
@@ -214,6 +223,14 @@ def step(state: CoreState, inputs: CoreInputs, outputs: CoreOutputs) -> None:
         b = 0
         while b < 3:
             a = 2 * b
+            if active != 0 and st.out_run[b] != 0:
+                found = check_recovery(st, a, creep[a], creep[a + 1], thr)
+                if found != 0:
+                    faults |= found
+                    unusable |= (found & WHEEL_FAULTY_MASK) >> WHEEL_FAULTY_SHIFT
+            else:
+                st.norec_run[a] = 0
+                st.norec_run[a + 1] = 0
             mode = bogie_decision(creep[a], ready[a], creep[a + 1], ready[a + 1], thr, active)
             bad = 1 if unusable & (3 << a) else 0
             if active != 0 and bogie_guard(st, b, mode, bad, 1 if mode >= BOGIE_HOLD else 0):

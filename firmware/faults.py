@@ -91,6 +91,12 @@ WHEEL_ZERO = 1 << 29
 """Cause: on this tick a wheelset had read (near) zero speed while v_est was above the
 cut-off for longer than ``zero_time_s`` (longer than a slide under WSP can last)."""
 
+WHEEL_NO_RECOVERY = 1 << 30
+"""Cause: on this tick a wheelset of a bogie that was out of fill had shown creep above
+the threshold for longer than ``no_recovery_time_s`` while the other wheelset of the
+same bogie (same cylinder pressure) rolled: releasing did not bring it back, so the
+slide it shows is its encoder's (a radius read too large), not the rail's."""
+
 STATUS_MASK = 0xFFFF
 """The bits the WspStatus frame carries."""
 
@@ -109,6 +115,7 @@ NAMES = {
     SAFETY_TIMER: "SAFETY_TIMER",
     WHEEL_JUMP: "WHEEL_JUMP",
     WHEEL_ZERO: "WHEEL_ZERO",
+    WHEEL_NO_RECOVERY: "WHEEL_NO_RECOVERY",
 }
 """Summary bit -> name (for logs; not used by step)."""
 

@@ -43,6 +43,7 @@ from firmware.faults import (
     WHEEL_IMPLAUSIBLE,
     WHEEL_INVALID_0,
     WHEEL_JUMP,
+    WHEEL_NO_RECOVERY,
     WHEEL_STALE,
     WHEEL_ZERO,
 )
@@ -90,6 +91,43 @@ def check_wheel(
     return faults
 
 
+def check_recovery(st: CoreState, a: int, creep_a: int, creep_b: int, thr: int) -> int:
+    """Bogie of wheelsets a and a+1, out of fill on the previous tick: a wheelset whose
+    creep stays above ``thr`` for more than ``norec_ticks`` ticks while the other one's
+    is at most thr / 4 did not recover when its cylinder was vented, though its partner
+    on the same pressure rolls. Its encoder is then judged faulty (latched). Returns
+    the fault bits found on this tick (0 if none). Both wheelsets must be ready and
+    trusted; creep and thr are Q16."""
+    if st.ready[a] == 0 or st.ready[a + 1] == 0 or st.faulty[a] != 0 or st.faulty[a + 1] != 0:
+        st.norec_run[a] = 0
+        st.norec_run[a + 1] = 0
+        return 0
+    faults = 0
+    quarter = thr >> 2
+    i = 0
+    while i < 2:
+        j = a + i
+        mine = creep_a if i == 0 else creep_b
+        other = creep_b if i == 0 else creep_a
+        if mine > thr and other <= quarter:
+            r = st.norec_run[j]
+            if r < RUN_MAX:
+                r += 1
+                st.norec_run[j] = r
+            if r > st.norec_ticks:
+                st.faulty[j] = 1
+                faults |= (
+                    WHEEL_NO_RECOVERY
+                    | WHEEL_IMPLAUSIBLE
+                    | (WHEEL_FAULTY_0 << j)
+                    | (WHEEL_INVALID_0 << j)
+                )
+        else:
+            st.norec_run[j] = 0
+        i += 1
+    return faults
+
+
 def bogie_guard(st: CoreState, b: int, mode: int, unusable: int, out_of_fill: int) -> int:
     """Apply passivity and the safety timer to bogie b's decided mode.
 
@@ -128,6 +166,7 @@ def standstill_reset(st: CoreState) -> None:
     while j < 6:
         st.faulty[j] = 0
         st.zero_run[j] = 0
+        st.norec_run[j] = 0
         j += 1
     b = 0
     while b < 3:

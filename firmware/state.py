@@ -91,6 +91,8 @@ class CoreState:
       jump_max        int32  Q16.16 m/s, largest plausible speed change per tick
       zero_speed      int32  Q16.16 m/s, below it a wheelset "reads zero"
       zero_ticks      uint16 ticks a wheelset may read zero while moving
+      norec_ticks     uint16 ticks a wheelset of a released bogie may show creep above
+                             the threshold while its partner rolls
       min_advance_us  int32  a usable reading's sample time must advance at least this
     Dynamic (zeroed by ``reset``), per wheelset j:
       seeded[j]       uint8  a previous reading is stored
@@ -106,6 +108,8 @@ class CoreState:
       speed[j]        int32  Q16.16 m/s
       faulty[j]       uint8  wheelset judged faulty (latched until standstill)
       zero_run[j]     uint16 consecutive ticks reading zero while moving (saturating)
+      norec_run[j]    uint16 consecutive ticks above the threshold, bogie out of fill,
+                             partner rolling (saturating)
     per bogie b:
       out_run[b]      uint16 consecutive ticks commanded out of fill (saturating)
       inhibited[b]    uint8  safety timer expired: WSP inhibited until standstill
@@ -130,6 +134,7 @@ class CoreState:
         "jump_max",
         "zero_speed",
         "zero_ticks",
+        "norec_ticks",
         "min_advance_us",
         "seeded",
         "ready",
@@ -146,6 +151,7 @@ class CoreState:
         "width_violations",
         "faulty",
         "zero_run",
+        "norec_run",
         "out_run",
         "inhibited",
         "passive",
@@ -168,6 +174,7 @@ class CoreState:
         self.jump_max: int = 0
         self.zero_speed: int = 0
         self.zero_ticks: int = 0
+        self.norec_ticks: int = 0
         self.min_advance_us: int = 0
         self.seeded: list[int] = [0] * N_WHEELSETS
         self.ready: list[int] = [0] * N_WHEELSETS
@@ -184,6 +191,7 @@ class CoreState:
         self.width_violations: int = 0
         self.faulty: list[int] = [0] * N_WHEELSETS
         self.zero_run: list[int] = [0] * N_WHEELSETS
+        self.norec_run: list[int] = [0] * N_WHEELSETS
         self.out_run: list[int] = [0] * N_BOGIES
         self.inhibited: list[int] = [0] * N_BOGIES
         self.passive: list[int] = [0] * N_BOGIES

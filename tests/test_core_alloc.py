@@ -202,7 +202,11 @@ def _fill(inp: CoreInputs, k: int) -> None:
 
 @pytest.mark.parametrize("debug", [True, False])
 def test_no_net_allocation_over_100000_steps(debug: bool) -> None:
-    st = init(load_calibration(), debug=debug)
+    from dataclasses import replace
+
+    # wheelset 4's slides (2.2 s above the threshold beside a rolling partner) would be
+    # judged an encoder fault after 1 s and end the releases; 3 s keeps them coming
+    st = init(replace(load_calibration(), no_recovery_time_s=3.0), debug=debug)
     inp, out = CoreInputs(), CoreOutputs()
     k = 0
     while k < 2000:  # warm-up: every path taken, int caches settled

@@ -27,6 +27,7 @@ safety_timer_s = 5.0
 wheel_accel_max_mps2 = 60.0
 zero_speed_kmh = 1.8
 zero_time_s = 2.0
+no_recovery_time_s = 1.0
 """
 
 

@@ -237,10 +237,11 @@ def test_single_wheel_lock_releases_its_bogie_only() -> None:
     assert before.bogie_state == [BOGIE_FILL] * 3
     released = [i + 1 for i, o in enumerate(outs) if o.bogie_state[1] == BOGIE_RELEASE]
     assert released and lock_tick <= released[0] <= lock_tick + 2
-    # A wheel that release does not free reads zero while the wagon moves: after
-    # zero_time_s (2 s) its encoder is judged dead, and its bogie goes passive (OFF).
-    judged = [i + 1 for i, o in enumerate(outs) if o.faults & F.WHEEL_ZERO]
-    assert judged and lock_tick + 20 <= judged[0] <= lock_tick + 28
+    # A wheel that release does not free, beside a partner on the same cylinder that
+    # rolls: after no_recovery_time_s (1 s) its encoder is judged faulty, and its bogie
+    # goes passive (OFF).
+    judged = [i + 1 for i, o in enumerate(outs) if o.faults & F.WHEEL_NO_RECOVERY]
+    assert judged and lock_tick + 10 <= judged[0] <= lock_tick + 16
     assert all(outs[i - 1].bogie_state[1] == BOGIE_RELEASE for i in range(released[0], judged[0]))
     assert all(outs[i - 1].bogie_state[1] == BOGIE_OFF for i in range(judged[0], n))
     assert all(outs[i - 1].faults & (F.WHEEL_FAULTY_0 << 2) for i in range(judged[0], n))

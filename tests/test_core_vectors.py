@@ -289,7 +289,9 @@ def test_synthetic_file_holds_its_edge_cases() -> None:
         seen |= f
     bits = [F.NOT_READY, F.INPUT_INVALID, F.INPUT_RANGE, F.WHEEL_RESEEDED, F.NO_VALID_WHEEL]
     # the safety layer's, where the core has them
-    bits += [getattr(F, b) for b in ("WHEEL_STALE", "SAFETY_TIMER") if hasattr(F, b)]
+    bits += [
+        getattr(F, b) for b in ("WHEEL_STALE", "SAFETY_TIMER", "WHEEL_NO_RECOVERY") if hasattr(F, b)
+    ]
     for bit in bits:
         assert seen & bit, F.describe(bit)
     assert seen & F.WHEEL_INVALID_MASK == F.WHEEL_INVALID_MASK  # every wheelset invalid once

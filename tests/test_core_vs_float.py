@@ -125,6 +125,7 @@ def run_and_compare(sc: Scenario) -> tuple[int, int, int]:
         wheel_accel_max_mps2=1000.0,
         zero_time_s=20.0,
         safety_timer_s=20.0,
+        no_recovery_time_s=20.0,
     )
     st: CoreState = init(cal, debug=True)
     ref = FloatCore(sc.radii, sc.ppr, reference_rank=cal.reference_rank)

@@ -93,9 +93,23 @@ def test_dead_encoder_at_speed_is_a_jump_within_two_ticks() -> None:
     assert st.fault_count[int(math.log2(F.WHEEL_JUMP))] == 1
 
 
-def test_dead_encoder_at_low_speed_is_caught_by_the_zero_timer() -> None:
+def test_dead_encoder_at_low_speed_is_caught_when_release_does_not_free_it() -> None:
     outs, _ = drive(braking(80, v0=5.0, a=0.3), dead={0: 10})
     assert first(outs, F.WHEEL_JUMP) is None  # 5 m/s: below the jump limit
+    k = first(outs, F.WHEEL_NO_RECOVERY)
+    # it reads as a slide (speed falling as 1/t), the bogie releases, and it "slides"
+    # on beside its rolling partner for no_recovery_time_s (1 s, 10 ticks)
+    assert k is not None and 10 + 10 <= k <= 10 + 16
+    assert first(outs, F.WHEEL_ZERO) is None or first(outs, F.WHEEL_ZERO) > k
+    assert all(o.bogie_state[0] == BOGIE_RELEASE for o in outs[12 : k - 2])  # a slide...
+    assert all(o.bogie_state[0] == BOGIE_OFF for o in outs[k - 1 :])  # ...then passive
+    assert all(o.faults & F.WHEEL_FAULTY_0 for o in outs[k - 1 :])
+
+
+def test_both_encoders_of_a_bogie_dead_at_low_speed_are_caught_by_the_zero_timer() -> None:
+    # no rolling partner to compare with: the zero timer is what catches them
+    outs, _ = drive(braking(80, v0=5.0, a=0.3), dead={0: 10, 1: 10})
+    assert first(outs, F.WHEEL_JUMP) is None and first(outs, F.WHEEL_NO_RECOVERY) is None
     k = first(outs, F.WHEEL_ZERO)
     assert k is not None and 10 + 20 <= k <= 10 + 24  # zero_time_s = 2 s
     assert all(o.bogie_state[0] == BOGIE_RELEASE for o in outs[12 : k - 2])  # a slide...
@@ -130,12 +144,15 @@ def test_all_inputs_lost_de_energises_every_valve() -> None:
 
 
 def test_safety_timer_inhibits_a_bogie_until_standstill() -> None:
-    # Wheelset 1 reads 3 % slow for ever (a wrong radius): its bogie would release for
-    # ever. The timer lets it out of fill for 5 s (50 ticks), then inhibits it.
+    # Both wheelsets of bogie 1 read 3 % slow for ever (both radii wrong, or a wrong
+    # pulses-per-rev on that bogie): it would release for ever, and with no rolling
+    # partner the no-recovery check cannot tell. The timer lets it out of fill for 5 s
+    # (50 ticks), then inhibits it.
     n = 200
     speeds = [[max(0.0, 20.0 - 0.1 * k)] * 6 for k in range(n)]
     for row in speeds:
         row[0] *= 0.97
+        row[1] *= 0.97
     outs, st = drive(speeds)
     out_run = best = 0
     for o in outs:
@@ -153,7 +170,14 @@ def test_safety_timer_inhibits_a_bogie_until_standstill() -> None:
 
 
 def test_every_fault_bit_has_a_name_and_counts_onsets() -> None:
-    for bit in (F.WHEEL_STALE, F.WHEEL_IMPLAUSIBLE, F.SAFETY_TIMER, F.WHEEL_JUMP, F.WHEEL_ZERO):
+    for bit in (
+        F.WHEEL_STALE,
+        F.WHEEL_IMPLAUSIBLE,
+        F.SAFETY_TIMER,
+        F.WHEEL_JUMP,
+        F.WHEEL_ZERO,
+        F.WHEEL_NO_RECOVERY,
+    ):
         assert bit in F.NAMES
     assert F.describe(F.WHEEL_FAULTY_0 << 2) == ["WHEEL_FAULTY_3"]
     assert F.describe(F.BOGIE_INHIBITED_0 << 1) == ["BOGIE_INHIBITED_2"]
@@ -189,9 +213,28 @@ def test_no_false_detection_on_fault_free_scenarios(path: str) -> None:
             runs[b] = runs[b] + 1 if no[b] or nc[b] else 0
             best[b] = max(best[b], runs[b])
     assert max(best) * 2 <= ctl.board.state.safety_ticks
+    # no-recovery check: the longest fault-free run of "above the threshold beside a
+    # rolling partner, bogie out of fill" has a 2x margin to norec_ticks
+    from firmware.slide_logic import threshold_q16
+
+    st = ctl.board.state
+    split = [0] * 6
+    longest = 0
+    for row in ctl.log:
+        v, creep, no, nc = row[31], row[38:44], row[25:28], row[28:31]
+        thr = threshold_q16(st.band_lower, st.threshold, st.n_bands, v)
+        for j in range(6):
+            p = j ^ 1
+            out_of_fill = no[j >> 1] or nc[j >> 1]
+            hit = out_of_fill and creep[j] > thr and creep[p] <= thr >> 2
+            split[j] = split[j] + 1 if hit else 0
+            longest = max(longest, split[j])
+    assert longest * 2 <= st.norec_ticks, longest
 
 
-def _closed_loop(name: str, rank: int, fault: str | None) -> tuple[float, float]:
+def _closed_loop(
+    name: str, rank: int, fault: str | None, **cal_changes: float
+) -> tuple[float, float]:
     """(stopping distance with the paper controller at `rank` and the encoder fault,
     stopping distance with the WSP off), in-process."""
     from dataclasses import replace
@@ -205,7 +248,7 @@ def _closed_loop(name: str, rank: int, fault: str | None) -> tuple[float, float]
 
     sc = load_scenario(name)
     params = load_params(sc.wagon)
-    cal = replace(calibration_for(sc, None), reference_rank=rank)
+    cal = replace(calibration_for(sc, None), reference_rank=rank, **cal_changes)
     hook = (lambda p: EncoderFault(fault).attach(p)) if fault else None
     d = run(params, sc, PaperController(Board(cal)), plant_hook=hook).series.stopping_distance_m
     d_off = run(params, sc, None).series.stopping_distance_m
@@ -233,3 +276,42 @@ def test_rank_2_keeps_the_fault_free_wsp_gain(name: str) -> None:
     d2, _ = _closed_loop(name, 2, None)
     assert abs(d2 - d1) <= 0.005 * d1
     assert d2 < 0.75 * d_off
+
+
+@pytest.mark.parametrize("name", ["paper-dry-loaded", "dry-loaded-30", "paper-degraded-loaded"])
+def test_one_encoder_reading_slow_is_caught_when_release_does_not_free_it(name: str) -> None:
+    """Wheelset 1's encoder counts 3 % slow: it shows creep above the threshold, its
+    bogie releases, and it goes on "sliding" beside its rolling partner. After
+    no_recovery_time_s (1 s) it is judged faulty and the bogie brakes again: the stop
+    is within 1 % of the WSP-off stop on dry rail (and still shorter on degraded). With
+    the check effectively disabled (20 s, beyond the 5 s safety timer) dry rail loses
+    more than 5 %."""
+    d, d_off = _closed_loop(name, 2, "radius:wheel=1,scale=0.97")
+    assert d <= 1.01 * d_off
+    if "dry" in name:
+        d_slow, _ = _closed_loop(name, 2, "radius:wheel=1,scale=0.97", no_recovery_time_s=20.0)
+        assert d_slow > 1.05 * d_off
+
+
+def test_no_recovery_is_reported_with_its_wheelset() -> None:
+    from dataclasses import replace
+
+    from firmware.board import Board
+    from hil.offline import run
+    from hil.paper_controller import PaperController, calibration_for
+    from plant_sim.params import load_params
+    from plant_sim.process import EncoderFault
+    from plant_sim.scenario import load_scenario
+
+    sc = load_scenario("dry-loaded-30")
+    ctl = PaperController(Board(replace(calibration_for(sc, None))))
+    ctl.log = []
+    run(load_params(sc.wagon), sc, ctl, plant_hook=EncoderFault("radius:wheel=2,scale=0.97").attach)
+    faults = [row[47] for row in ctl.log]
+    first = next(i for i, f in enumerate(faults) if f & F.WHEEL_NO_RECOVERY)
+    assert faults[first] & (F.WHEEL_FAULTY_0 << 1) and faults[first] & F.WHEEL_IMPLAUSIBLE
+    assert not any(f & (F.WHEEL_FAULTY_0 << j) for f in faults for j in (0, 2, 3, 4, 5))
+    # released for just over no_recovery_time_s (10 ticks) before the bogie fills again
+    released = [i for i, row in enumerate(ctl.log) if row[25]]
+    assert released and released[0] < first and first - released[0] in (10, 11, 12)
+    assert ctl.board.state.fault_count[30] == 1

@@ -327,8 +327,10 @@ def _creep(j: int, k: int) -> float:
         c = 1.0
     if 100 <= k < 111:  # every wheelset slides at 20 %: v_est on the a_min slope
         c = max(c, 0.2 * min(1.0, (k - 99) / 3.0))
-    if j == 5 and 125 <= k:  # bogie 2: a long slide, released for 8 s (safety timer)
+    if j in (4, 5) and 125 <= k:  # bogie 2: both slide on, released for 8 s (safety timer)
         c = 0.05
+    if j == 0 and 140 <= k < 165:  # bogie 0: wheelset 0 "slides" beside a rolling partner
+        c = max(c, 0.05)  # for 2.5 s: release does not free it (no-recovery check)
     return c
 
 
@@ -410,6 +412,7 @@ CONSTANTS = (
     "jump_max",
     "zero_speed",
     "zero_ticks",
+    "norec_ticks",
     "min_advance_us",
 )
 """Fixed-point constants ``core.init`` derives (CoreState), written to the header."""
