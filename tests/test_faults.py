@@ -250,6 +250,8 @@ def test_reduced_campaign_in_one_guest(tmp_path: Path) -> None:
     argv = [sys.executable, "-m", "hil.cli", "faults", "--reduced", "--out", str(out)]
     rc = run_in_guest(argv, cwd=str(ROOT), timeout_s=400, log_path=str(tmp_path / "guest.log"))
     log = (tmp_path / "guest.log").read_text() if (tmp_path / "guest.log").exists() else ""
+    why = f"the campaign wrote no table (status {rc}):\n{log[-3000:]}"
+    assert (out / "faults.json").exists(), why
     summary = json.loads((out / "faults.json").read_text())
     assert (out / "faults.md").read_text().startswith("# WSP fault campaign")
     rows = summary["rows"]
