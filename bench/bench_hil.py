@@ -6,7 +6,7 @@ Runs, over a real vcan0 (the host's, else inside the User-Mode Linux guest, one
 boot for all runs):
 - lockstep, full fidelity (every 10 ms encoder latch and truth record on the bus);
 - lockstep, lean (--tick-latches-only --truth-period 0.1);
-- realtime, a whole braking run;
+- realtime, a whole braking run (the firmware as SCHED_FIFO 50, as `wsp hil` runs it);
 and prints the plant's simulated seconds per wall second for the lockstep runs
 (the plant loop's own wall time, without process start-up), and the firmware's
 tick jitter (p50/p99/max, µs) and overruns in real time. The machine is shared:
@@ -65,7 +65,8 @@ def report(out: Path) -> None:
             j = fw["jitter_us"]
             print(f"{name}: {len(j)} ticks, jitter p50 {percentile(j, 50):.0f} us, "
                   f"p99 {percentile(j, 99):.0f} us, max {max(j):.0f} us, "
-                  f"overruns {fw['overruns']}")  # fmt: skip
+                  f"overruns {fw['overruns']}, firmware scheduling "
+                  f"{fw.get('scheduling', 'other')}")  # fmt: skip
 
 
 def main() -> int:
