@@ -13,10 +13,10 @@ unusable this tick (invalid, stale or judged faulty).
 Safety reactions (firmware.safety):
 - a wheelset whose reading is unusable on a tick is left out of v_est, and its bogie's
   WSP is passive on that tick (state OFF, valves de-energised: brakes applied);
-- a wheelset judged faulty (WHEEL_STALE, WHEEL_JUMP, WHEEL_ZERO) stays so (latched)
-  until standstill, i.e. until v_est, measured on a wheelset still trusted, is below the
-  cut-off.  The brake release is not visible to the core from encoders alone, so
-  standstill is its only reset;
+- a wheelset judged faulty (WHEEL_STALE, WHEEL_JUMP, WHEEL_ZERO, WHEEL_NO_RECOVERY)
+  stays so (latched) until standstill, i.e. until v_est, measured on a wheelset still
+  trusted, is below the cut-off.  The brake release is not visible to the core from
+  encoders alone, so standstill is its only reset;
 - a bogie whose valve pair has been out of fill for the safety time is inhibited
   (SAFETY_TIMER, BOGIE_INHIBITED_b): valves de-energised until standstill.
 """
@@ -66,8 +66,9 @@ WHEEL_INVALID_MASK = 0x3F << WHEEL_INVALID_SHIFT
 
 WHEEL_IMPLAUSIBLE = 1 << 14
 """At least one wheelset is judged faulty (latched until standstill): stale, a speed
-jump beyond ``wheel_accel_max_mps2``, or reading zero while the wagon moves for longer
-than ``zero_time_s``.  It is left out of v_est and its bogie is passive."""
+jump beyond ``wheel_accel_max_mps2``, reading zero while the wagon moves for longer
+than ``zero_time_s``, or a slide that venting its bogie did not end while its partner
+rolled (``no_recovery_time_s``).  It is left out of v_est and its bogie is passive."""
 
 SAFETY_TIMER = 1 << 15
 """At least one bogie is inhibited by the safety timer: its valve pair was out of fill

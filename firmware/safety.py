@@ -28,10 +28,17 @@ Standstill (``standstill_reset``): v_est below the cut-off on a tick where at le
 trusted wheelset was measured.  It clears the latches.  Brake release would be the other
 natural reset, but it is not visible to the core from encoders alone.
 
-What it cannot do: a wheelset that reads plausibly but wrongly (a wrong radius, a
-reading stuck at a constant speed with fresh sample times) passes every test here; the
-safety timer is what bounds the damage then (a radius reading a few percent fast raises
-v_est and may release every bogie for up to the safety time).
+Per bogie, while its valve pair is out of fill (``check_recovery``): a wheelset whose
+creep stays above the threshold for more than ``norec_ticks`` while the other wheelset of
+the bogie (same cylinder pressure) rolls is judged faulty: WHEEL_NO_RECOVERY. Venting
+frees a real slide within tenths of a second; one that goes on beside a rolling partner
+is an encoder reading slow (a radius read too large).
+
+What it cannot do: a wheelset that reads plausibly but wrongly in a way its partner
+shares (both encoders of a bogie reading slow), or a reading stuck at a constant speed
+with fresh sample times, passes every test here; the safety timer bounds the damage
+then. One encoder reading fast is not detected either, but with ``reference_rank`` 2
+(firmware.core, eq 15) it cannot raise v_est, so it does no harm.
 """
 
 from __future__ import annotations
