@@ -20,6 +20,10 @@ CASES = {
         "--scenario", "paper-degraded-loaded", "--controller", "off", "--mode", "lockstep",
         "--tick-latches-only", "--truth-period", "0.1", "--no-plots",
     ],
+    "degraded_full_lockstep": [  # every 10 ms latch and truth record on the bus
+        "--scenario", "paper-degraded-loaded", "--controller", "paper", "--mode", "lockstep",
+        "--no-plots",
+    ],
     "dry_full_lockstep": [
         "--scenario", "dry-loaded-30", "--controller", "paper", "--mode", "lockstep", "--no-plots",
     ],

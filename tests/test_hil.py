@@ -47,6 +47,7 @@ def hil_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
     assert set(status) == {
         "busio",
         "paper_lockstep",
+        "degraded_full_lockstep",
         "off_lockstep",
         "dry_full_lockstep",
         "dry_realtime",
@@ -75,8 +76,13 @@ def _offline_ticks(scenario: str, controller: str) -> tuple[list[tuple], float]:
     return [((0, 0, 0), (0, 0, 0))] * res.ticks, res.series.stopping_distance_m
 
 
-@pytest.mark.parametrize("name,controller", [("paper_lockstep", "paper"), ("off_lockstep", "off")])
+@pytest.mark.parametrize(
+    "name,controller",
+    [("paper_lockstep", "paper"), ("off_lockstep", "off"), ("degraded_full_lockstep", "paper")],
+)
 def test_lockstep_hil_equals_in_process_sim(hil_out: Path, name: str, controller: str) -> None:
+    """Lean (only the latch read at each Sync) and full-fidelity lockstep alike: the
+    board keeps the latest reading, so both give the in-process valve commands."""
     assert _status(hil_out, name) == 0
     trace = read_trace(hil_out / name / "trace.log")
     expected, distance = _offline_ticks("paper-degraded-loaded", controller)
