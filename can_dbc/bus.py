@@ -124,7 +124,10 @@ class BusIO:
             self.bus.send(msg, timeout)
 
     def recv(self, timeout: float | None) -> can.Message | None:
-        """Wait up to `timeout` s for a frame (python-can's `recv`)."""
+        """Wait up to `timeout` s for a frame (python-can's `recv`); 0 or less: only a
+        frame already queued (`recv_nowait`)."""
+        if timeout is not None and timeout <= 0:
+            return self.recv_nowait()
         return self.bus.recv(timeout)
 
     def recv_nowait(self) -> can.Message | None:

@@ -223,14 +223,9 @@ def step(state: CoreState, inputs: CoreInputs, outputs: CoreOutputs) -> None:
         b = 0
         while b < 3:
             a = 2 * b
-            if active != 0 and st.out_run[b] != 0:
-                found = check_recovery(st, a, creep[a], creep[a + 1], thr)
-                if found != 0:
-                    faults |= found
-                    unusable |= (found & WHEEL_FAULTY_MASK) >> WHEEL_FAULTY_SHIFT
-            else:
-                st.norec_run[a] = 0
-                st.norec_run[a + 1] = 0
+            found = check_recovery(st, b, creep[a], creep[a + 1], thr, active)
+            faults |= found
+            unusable |= (found & WHEEL_FAULTY_MASK) >> WHEEL_FAULTY_SHIFT
             mode = bogie_decision(creep[a], ready[a], creep[a + 1], ready[a + 1], thr, active)
             bad = 1 if unusable & (3 << a) else 0
             if active != 0 and bogie_guard(st, b, mode, bad, 1 if mode >= BOGIE_HOLD else 0):

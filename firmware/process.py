@@ -158,7 +158,7 @@ class FirmwareNode:
 
     def _recv(self, timeout: float) -> can.Message | None:
         try:
-            return self.io.recv(timeout) if timeout > 0 else self.io.recv_nowait()
+            return self.io.recv(timeout)
         except (can.CanError, OSError) as exc:
             self.last_error = f"bus receive failed: {exc}"
             self.stop = True

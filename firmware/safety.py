@@ -56,7 +56,7 @@ from firmware.faults import (
 )
 from firmware.state import CoreState
 
-RUN_MAX = 0xFFFF  # uint16 saturation of zero_run / out_run
+RUN_MAX = 0xFFFF  # uint16 saturation of zero_run / norec_run / out_run
 
 
 def check_wheel(
@@ -81,11 +81,7 @@ def check_wheel(
     b = j >> 1
     if usable != 0 and st.ready[j] != 0 and moving != 0 and st.passive[b] == 0:
         if st.speed[j] < st.zero_speed:
-            r = st.zero_run[j]
-            if r < RUN_MAX:
-                r += 1
-                st.zero_run[j] = r
-            if r > st.zero_ticks:
+            if _count(st.zero_run, j) > st.zero_ticks:
                 if st.faulty[j] == 0:
                     faults |= WHEEL_ZERO
                 st.faulty[j] = 1
@@ -98,41 +94,49 @@ def check_wheel(
     return faults
 
 
-def check_recovery(st: CoreState, a: int, creep_a: int, creep_b: int, thr: int) -> int:
-    """Bogie of wheelsets a and a+1, out of fill on the previous tick: a wheelset whose
-    creep stays above ``thr`` for more than ``norec_ticks`` ticks while the other one's
-    is at most thr / 4 did not recover when its cylinder was vented, though its partner
-    on the same pressure rolls. Its encoder is then judged faulty (latched). Returns
-    the fault bits found on this tick (0 if none). Both wheelsets must be ready and
-    trusted; creep and thr are Q16."""
-    if st.ready[a] == 0 or st.ready[a + 1] == 0 or st.faulty[a] != 0 or st.faulty[a + 1] != 0:
+def check_recovery(st: CoreState, b: int, creep_a: int, creep_b: int, thr: int, active: int) -> int:
+    """Bogie b (wheelsets 2b, 2b+1; ``creep_a``, ``creep_b``, ``thr`` Q16): while it was
+    out of fill on the previous tick and the WSP is ``active``, a wheelset whose creep
+    stays above ``thr`` for more than ``norec_ticks`` ticks while the other one's is at
+    most thr / 4 did not recover when its cylinder was vented, though its partner on the
+    same pressure rolls. Its encoder is then judged faulty (latched). Otherwise, or with
+    either wheelset not ready or already faulty, the runs restart. Returns the fault
+    bits found on this tick (0 if none)."""
+    a = 2 * b
+    if (
+        active == 0
+        or st.out_run[b] == 0
+        or st.ready[a] == 0
+        or st.ready[a + 1] == 0
+        or st.faulty[a] != 0
+        or st.faulty[a + 1] != 0
+    ):
         st.norec_run[a] = 0
         st.norec_run[a + 1] = 0
         return 0
-    faults = 0
-    quarter = thr >> 2
-    i = 0
-    while i < 2:
-        j = a + i
-        mine = creep_a if i == 0 else creep_b
-        other = creep_b if i == 0 else creep_a
-        if mine > thr and other <= quarter:
-            r = st.norec_run[j]
-            if r < RUN_MAX:
-                r += 1
-                st.norec_run[j] = r
-            if r > st.norec_ticks:
-                st.faulty[j] = 1
-                faults |= (
-                    WHEEL_NO_RECOVERY
-                    | WHEEL_IMPLAUSIBLE
-                    | (WHEEL_FAULTY_0 << j)
-                    | (WHEEL_INVALID_0 << j)
-                )
-        else:
-            st.norec_run[j] = 0
-        i += 1
-    return faults
+    return _no_recovery(st, a, creep_a, creep_b, thr) | _no_recovery(
+        st, a + 1, creep_b, creep_a, thr
+    )
+
+
+def _no_recovery(st: CoreState, j: int, mine: int, partner: int, thr: int) -> int:
+    """One wheelset of check_recovery: count, and judge it faulty past norec_ticks."""
+    if mine <= thr or partner > thr >> 2:
+        st.norec_run[j] = 0
+        return 0
+    if _count(st.norec_run, j) <= st.norec_ticks:
+        return 0
+    st.faulty[j] = 1
+    return WHEEL_NO_RECOVERY | WHEEL_IMPLAUSIBLE | (WHEEL_FAULTY_0 << j) | (WHEEL_INVALID_0 << j)
+
+
+def _count(runs: list[int], i: int) -> int:
+    """runs[i] + 1, saturating at RUN_MAX (uint16), stored back; returns the new value."""
+    r = runs[i]
+    if r < RUN_MAX:
+        r += 1
+        runs[i] = r
+    return r
 
 
 def bogie_guard(st: CoreState, b: int, mode: int, unusable: int, out_of_fill: int) -> int:
@@ -147,11 +151,7 @@ def bogie_guard(st: CoreState, b: int, mode: int, unusable: int, out_of_fill: in
     if st.inhibited[b] != 0 or unusable != 0:
         off = 1
     elif out_of_fill != 0:
-        r = st.out_run[b]
-        if r < RUN_MAX:
-            r += 1
-            st.out_run[b] = r
-        if r > st.safety_ticks:
+        if _count(st.out_run, b) > st.safety_ticks:
             st.inhibited[b] = 1
             off = 1
     if off != 0 or out_of_fill == 0:

@@ -242,7 +242,7 @@ class PlantNode:
 
     def _recv(self, timeout: float) -> can.Message | None:
         try:
-            return self.io.recv(timeout) if timeout > 0 else self.io.recv_nowait()
+            return self.io.recv(timeout)
         except (can.CanError, OSError):
             self.stop = True
             return None

@@ -99,11 +99,11 @@ def _leftovers(res: uml.GuestResult) -> list[str]:
             stat = Path(f"/proc/{entry}/stat").read_text()
         except OSError:
             continue
-        state = stat[stat.rfind(")") + 2 :].split()[0]
+        fields = stat[stat.rfind(")") + 2 :].split()  # state, ppid, pgrp, session, ...
         comm = stat[stat.find("(") + 1 : stat.rfind(")")]
-        if state == "Z":
+        if fields[0] == "Z":
             continue
-        sid = int(stat[stat.rfind(")") + 2 :].split()[3])
+        sid = int(fields[3])
         if res.umid in cmdline or (res.pid and sid == res.pid):
             found.append(f"{entry} {comm} {cmdline[:120]}")
     return found
