@@ -18,9 +18,13 @@ from can_dbc.codec import (
     UnknownFrameError,
     e2e_crc,
 )
+from can_dbc.topology import N_BOGIES, N_WHEELSETS, SYNC_PERIOD_S
 
 __all__ = [
     "DBC_PATH",
+    "N_BOGIES",
+    "N_WHEELSETS",
+    "SYNC_PERIOD_S",
     "AliveCounterChecker",
     "BogieMode",
     "Codec",

@@ -317,3 +317,16 @@ def test_readme_documents_every_id_and_data_id(db: Database) -> None:
         data_id = attr(m, "E2EDataID")
         if data_id is not None:
             assert f"0x{data_id:02X}" in row, m.name
+
+
+def test_topology_read_from_the_dbc_matches_the_core_and_the_plant() -> None:
+    """The DBC's counts are what the core and the plant are sized for, and Sync is 10 Hz."""
+    from can_dbc import N_BOGIES, N_WHEELSETS, SYNC_PERIOD_S
+    from firmware import state
+    from plant_sim.params import BOGIE_OF_WHEELSET
+
+    # The paper's wagon: 6 wheelsets on 3 bogies, one board at 10 Hz.
+    assert (N_WHEELSETS, N_BOGIES, SYNC_PERIOD_S) == (6, 3, 0.1)
+    assert (state.N_WHEELSETS, state.N_BOGIES) == (N_WHEELSETS, N_BOGIES)
+    assert len(BOGIE_OF_WHEELSET) == N_WHEELSETS
+    assert sorted(set(BOGIE_OF_WHEELSET)) == list(range(N_BOGIES))
