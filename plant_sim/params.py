@@ -276,3 +276,60 @@ def load_params(name_or_path: str) -> WagonParams:
     except ParameterError as exc:
         raise ParameterError(f"{path}: {exc}") from None
     return WagonParams(**{**params.__dict__, "source_path": str(path)})
+
+
+def params_at_payload(
+    empty: WagonParams, loaded: WagonParams, payload_fraction: float
+) -> WagonParams:
+    """The wagon carrying `payload_fraction` (0 = tare, 1 = full) of its payload.
+
+    Every number that differs between the empty and the loaded set (the masses, the
+    bogie masses that set the weighing valve's limit, anything else a variant makes
+    load-dependent) is interpolated linearly: the payload is freight spread evenly,
+    so mass and bogie loads grow in proportion to it, and the weighing valve (Figure
+    3) and the Hertz contact follow from the masses as they do for the two files.
+    Numbers the two sets share are taken as they are; a non-number that differs
+    (other than the name) cannot be interpolated and raises ParameterError. 0 and 1
+    return `empty` and `loaded` themselves.
+    """
+    import dataclasses  # local: this is the only function of the module that walks fields
+
+    f = float(payload_fraction)
+    if not 0.0 <= f <= 1.0:
+        raise ParameterError(f"payload fraction must be in 0..1, got {payload_fraction}")
+    if f == 0.0:
+        return empty
+    if f == 1.0:
+        return loaded
+
+    def mix(a: object, b: object, where: str) -> object:
+        if a == b:
+            return a
+        if dataclasses.is_dataclass(a) and not isinstance(a, type):
+            return type(a)(
+                **{
+                    fl.name: mix(getattr(a, fl.name), getattr(b, fl.name), f"{where}.{fl.name}")
+                    for fl in dataclasses.fields(a)
+                }
+            )
+        if isinstance(a, tuple) and isinstance(b, tuple) and len(a) == len(b):
+            pairs = enumerate(zip(a, b, strict=True))
+            return tuple(mix(x, y, f"{where}[{i}]") for i, (x, y) in pairs)
+        if isinstance(a, float) and isinstance(b, float):
+            return a + (b - a) * f
+        raise ParameterError(
+            f"{where.lstrip('.')} differs between {empty.source_path or empty.name} and "
+            f"{loaded.source_path or loaded.name} and is not a number: cannot interpolate"
+        )
+
+    body = {
+        fl.name: mix(getattr(empty, fl.name), getattr(loaded, fl.name), f".{fl.name}")
+        for fl in dataclasses.fields(WagonParams)
+        if fl.name not in ("name", "source_path")
+    }
+    return WagonParams(
+        name=f"{loaded.name}-payload-{f:g}",
+        source_path=f"{empty.source_path or empty.name} .. {loaded.source_path or loaded.name}"
+        f" at payload {f:g}",
+        **body,  # type: ignore[arg-type]
+    )

@@ -80,7 +80,7 @@ class Plant:
         self.patch = contact_patch(params.contact, wheel_load)
         self.v_reg = params.contact.creep_regularisation_speed_mps
         self.stretches = scenario.adhesion.stretches()
-        self.polach = {c: params.polach(c) for c in ("dry", "degraded")}
+        self.polach = {c: scenario.adhesion.scaled(params.polach(c)) for c in ("dry", "degraded")}
         # one rail condition everywhere: skip the per-wheelset track lookup
         self._single_polach = (
             self.polach[self.stretches[0].condition] if len(self.stretches) == 1 else None

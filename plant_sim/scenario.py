@@ -7,10 +7,12 @@ how the run is integrated and ended.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from plant_sim.errors import ScenarioError
+from plant_sim.params import PolachSet
 from plant_sim.tomlfields import from_table, read_toml
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "hil" / "scenarios"
@@ -37,10 +39,18 @@ class AdhesionStretch:
 
 @dataclass(frozen=True)
 class Adhesion:
+    """`mu0_scale` multiplies the Polach mu0 of every condition (adhesion levels below
+    and between Table 1's sets): the rest of each set (k_a, k_s, A, B) and the contact
+    stiffness stay, so the creep-force curve keeps its initial slope and saturates at
+    `mu0_scale` times the set's force, at a proportionally smaller creep."""
+
     condition: str = ""
     profile: tuple[AdhesionStretch, ...] = ()
+    mu0_scale: float = 1.0
 
     def __post_init__(self) -> None:
+        if not 0.05 <= self.mu0_scale <= 2.0:
+            raise ValueError(f"mu0_scale must be in 0.05..2.0, got {self.mu0_scale}")
         if bool(self.condition) == bool(self.profile):
             raise ValueError("give exactly one of condition = 'dry'|'degraded' or profile = [...]")
         if self.condition and self.condition not in CONDITIONS:
@@ -56,6 +66,12 @@ class Adhesion:
         if self.profile:
             return self.profile
         return (AdhesionStretch(0.0, self.condition),)
+
+    def scaled(self, polach: PolachSet) -> PolachSet:
+        """A Table 1 set as this rail presents it (mu0 times `mu0_scale`)."""
+        if self.mu0_scale == 1.0:
+            return polach
+        return dataclasses.replace(polach, mu0=polach.mu0 * self.mu0_scale)
 
 
 @dataclass(frozen=True)

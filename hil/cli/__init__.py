@@ -10,7 +10,7 @@ import argparse
 import importlib
 import sys
 
-SUBCOMMANDS = ("sim", "hil", "replay", "play", "report", "faults")
+SUBCOMMANDS = ("sim", "hil", "replay", "play", "report", "faults", "matrix", "sweep")
 
 
 class UserError(Exception):

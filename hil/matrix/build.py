@@ -1,0 +1,99 @@
+"""A case's Scenario and WagonParams, built in memory from its axis values.
+
+The run settings, encoders' pulse wheels and clocks are the scenario defaults
+(plant_sim.scenario); only what an axis names differs. The wheel radii are drawn
+from a generator seeded by the case id, so a case has the same wheels on every
+machine and in every process.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import random
+from functools import lru_cache
+
+from hil.matrix.axes import (
+    ALTERNATING_SPAN_M,
+    AdhesionPattern,
+    fmt_number,
+    parse_adhesion,
+    parse_brake,
+    payload_fraction,
+)
+from hil.matrix.cases import Case
+from plant_sim.params import N_WHEELSETS, WagonParams, load_params, params_at_payload
+from plant_sim.scenario import (
+    Adhesion,
+    AdhesionStretch,
+    BrakeCommand,
+    Encoders,
+    RunSettings,
+    Scenario,
+)
+
+
+@lru_cache(maxsize=64)
+def wagon_params(load: str) -> WagonParams:
+    """The shipped sets for 'empty' and 'loaded'; in between, their interpolation."""
+    if load in ("empty", "loaded"):
+        return load_params(load)
+    return params_at_payload(load_params("empty"), load_params("loaded"), payload_fraction(load))
+
+
+def adhesion_of(pattern: AdhesionPattern) -> Adhesion:
+    k, x, length = pattern.kind, pattern.at_m, pattern.length_m
+    if k in ("dry", "degraded"):
+        return Adhesion(condition=k, mu0_scale=pattern.mu0_scale)
+    if k in ("drop", "recovery"):
+        first, then = ("dry", "degraded") if k == "drop" else ("degraded", "dry")
+        stretches = [AdhesionStretch(0.0, first)]
+        if x > 0.0:
+            stretches.append(AdhesionStretch(x, then))
+        else:
+            stretches = [AdhesionStretch(0.0, then)]
+    elif k == "patch":
+        stretches = [AdhesionStretch(0.0, "dry")] if x > 0.0 else []
+        stretches += [AdhesionStretch(x, "degraded"), AdhesionStretch(x + length, "dry")]
+    else:  # alternating: x m dry, length m degraded, repeated
+        stretches = []
+        at = 0.0
+        while at < ALTERNATING_SPAN_M:
+            stretches += [AdhesionStretch(at, "dry"), AdhesionStretch(at + x, "degraded")]
+            at += x + length
+        stretches.append(AdhesionStretch(at, "dry"))
+    return Adhesion(profile=tuple(stretches), mu0_scale=pattern.mu0_scale)
+
+
+def wheel_radii_m(case: Case, nominal_m: float) -> tuple[float, ...]:
+    """Each wheelset's true radius: nominal x (1 + u), u uniform in +-spread %, drawn
+    from a generator seeded by the case id (str seeds hash with SHA-512: the same in
+    every process, whatever PYTHONHASHSEED)."""
+    spread = float(case.radius_spread_pct) / 100.0
+    if spread == 0.0:
+        return (nominal_m,) * N_WHEELSETS
+    rng = random.Random(f"wheel-radii:{case.id}")
+    return tuple(nominal_m * (1.0 + spread * rng.uniform(-1.0, 1.0)) for _ in range(N_WHEELSETS))
+
+
+def build_case(case: Case, matrix_name: str) -> tuple[Scenario, WagonParams]:
+    params = wagon_params(case.load)
+    brake = parse_brake(case.brake)
+    radii = wheel_radii_m(case, params.wagon.wheel_radius_m)
+    scenario = Scenario(
+        name=f"{matrix_name}:{case.id}",
+        description=case.describe(),
+        wagon=case.load,
+        initial_speed_kmh=float(case.speed_kmh),
+        adhesion=adhesion_of(parse_adhesion(case.adhesion)),
+        brake=BrakeCommand(
+            command=brake.command, start_s=float(case.brake_start_s), regime=brake.regime
+        ),
+        encoders=dataclasses.replace(Encoders(), wheel_radius_m=radii),  # type: ignore[arg-type]
+        run=dataclasses.replace(RunSettings(), valve_latency_s=float(case.valve_latency_s)),
+    )
+    return scenario, params
+
+
+def radii_text(radii: tuple[float, ...]) -> str:
+    """The drawn radii as results.csv shows them (mm, 4 decimals: 0.1 um)."""
+    return " ".join(fmt_number(round(r * 1e3, 4)) for r in radii)

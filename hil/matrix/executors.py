@@ -1,0 +1,89 @@
+"""Where the runs execute: a local process pool, or an existing Dask cluster.
+
+Both take plain top-level functions and picklable tasks (hil.matrix.runner) and give
+futures that call back when done; nothing else of the executor shows in the
+results. Dask workers must have this project installed (the same checkout and
+dependencies): the tasks name its functions, not its code.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any, Protocol
+
+
+class Future(Protocol):
+    def result(self) -> Any: ...
+
+    def add_done_callback(self, fn: Callable[[Any], None]) -> None: ...
+
+    def cancel(self) -> Any: ...
+
+
+class Executor(Protocol):
+    description: str
+
+    def submit(self, fn: Callable[[Any], Any], task: Any) -> Future: ...
+
+    def close(self) -> None: ...
+
+
+def default_workers() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+class PoolExecutor:
+    """`workers` local processes, started by a fork server (no threads or open
+    files of the caller leak into them) and reused for every task."""
+
+    def __init__(self, workers: int) -> None:
+        if workers < 1:
+            raise ValueError(f"--workers must be >= 1, got {workers}")
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["hil.matrix.runner"])
+        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        self.description = f"process pool, {workers} worker(s)"
+
+    def submit(self, fn: Callable[[Any], Any], task: Any) -> Future:
+        return self._pool.submit(fn, task)
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+class DaskExecutor:
+    """A client of the Dask scheduler at `address` (e.g. tcp://10.0.0.5:8786)."""
+
+    def __init__(self, address: str) -> None:
+        try:
+            from distributed import Client
+        except ImportError as exc:  # pragma: no cover - a pinned dependency
+            raise ValueError(f"--dask needs the distributed package: {exc}") from None
+        try:
+            self._client = Client(address, set_as_default=False, timeout=10)
+        except (OSError, TimeoutError) as exc:
+            raise ValueError(f"--dask {address}: cannot reach the scheduler: {exc}") from None
+        self._futures: list[Any] = []
+        n = len(self._client.scheduler_info().get("workers", {}))
+        self.description = f"Dask scheduler {address}, {n} worker(s)"
+
+    def submit(self, fn: Callable[[Any], Any], task: Any) -> Future:
+        fut = self._client.submit(fn, task, pure=False)
+        self._futures.append(fut)
+        return fut  # type: ignore[no-any-return]
+
+    def close(self) -> None:
+        pending = [f for f in self._futures if not f.done()]
+        if pending:
+            self._client.cancel(pending)
+        self._futures.clear()
+        self._client.close()
+
+
+def make_executor(workers: int | None, dask: str | None) -> Executor:
+    if dask:
+        return DaskExecutor(dask)
+    return PoolExecutor(workers or default_workers())
