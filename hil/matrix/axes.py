@@ -12,10 +12,10 @@ Axes (TOML key: values):
 - `adhesion`: the rail along the track, measured from the leading wheelset at t = 0:
   `dry`, `degraded` (uniform); `drop@X` (dry, degraded from X m); `recovery@X`
   (degraded, dry from X m); `patch@X+L` (dry with a degraded patch from X m, L m
-  long); `alternating@D+L` (D m dry, L m degraded, repeated over the first
-  ALTERNATING_SPAN_M, dry after). Any of them may end in `*S`: every Polach mu0
-  times S (e.g. `degraded*0.5` is below Table 1's degraded set, `dry*0.5` between
-  its two sets).
+  long); `alternating@D+L` (D m dry, L m degraded, repeated over the distance
+  the run would coast and then stop in at ALTERNATING_DECEL_MPS2, dry after).
+  Any of them may end in `*S`: every Polach mu0 times S (e.g. `degraded*0.5` is
+  below Table 1's degraded set, `dry*0.5` between its two sets).
 - `radius_spread_pct`: each wheelset's true radius is the nominal one times
   (1 + u), u drawn uniformly in +-spread % per wheelset from the case's own seed;
   the controller's calibration keeps the nominal radius. 0..5 %.
@@ -37,7 +37,7 @@ from typing import NamedTuple
 
 from plant_sim.scenario import RunSettings
 
-ALTERNATING_SPAN_M = 4000.0
+ALTERNATING_DECEL_MPS2 = 0.1  # below any stop that sees dry rail half the time
 MIN_STRETCH_M = 5.0
 ADHESION_KINDS = ("dry", "degraded", "drop", "recovery", "patch", "alternating")
 BRAKES = ("emergency", "full_service")

@@ -13,7 +13,7 @@ import random
 from functools import lru_cache
 
 from hil.matrix.axes import (
-    ALTERNATING_SPAN_M,
+    ALTERNATING_DECEL_MPS2,
     AdhesionPattern,
     fmt_number,
     parse_adhesion,
@@ -40,7 +40,8 @@ def wagon_params(load: str) -> WagonParams:
     return params_at_payload(load_params("empty"), load_params("loaded"), payload_fraction(load))
 
 
-def adhesion_of(pattern: AdhesionPattern) -> Adhesion:
+def adhesion_of(pattern: AdhesionPattern, span_m: float) -> Adhesion:
+    """The scenario's adhesion; an alternating pattern is laid over `span_m`."""
     k, x, length = pattern.kind, pattern.at_m, pattern.length_m
     if k in ("dry", "degraded"):
         return Adhesion(condition=k, mu0_scale=pattern.mu0_scale)
@@ -57,7 +58,7 @@ def adhesion_of(pattern: AdhesionPattern) -> Adhesion:
     else:  # alternating: x m dry, length m degraded, repeated
         stretches = []
         at = 0.0
-        while at < ALTERNATING_SPAN_M:
+        while at < span_m:
             stretches += [AdhesionStretch(at, "dry"), AdhesionStretch(at + x, "degraded")]
             at += x + length
         stretches.append(AdhesionStretch(at, "dry"))
@@ -79,12 +80,14 @@ def build_case(case: Case, matrix_name: str) -> tuple[Scenario, WagonParams]:
     params = wagon_params(case.load)
     brake = parse_brake(case.brake)
     radii = wheel_radii_m(case, params.wagon.wheel_radius_m)
+    v0 = float(case.speed_kmh) / 3.6
+    span_m = v0 * float(case.brake_start_s) + v0 * v0 / (2.0 * ALTERNATING_DECEL_MPS2)
     scenario = Scenario(
         name=f"{matrix_name}:{case.id}",
         description=case.describe(),
         wagon=case.load,
         initial_speed_kmh=float(case.speed_kmh),
-        adhesion=adhesion_of(parse_adhesion(case.adhesion)),
+        adhesion=adhesion_of(parse_adhesion(case.adhesion), span_m),
         brake=BrakeCommand(
             command=brake.command, start_s=float(case.brake_start_s), regime=brake.regime
         ),

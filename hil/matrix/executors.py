@@ -8,9 +8,11 @@ dependencies): the tasks name its functions, not its code.
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import multiprocessing
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Protocol
 
@@ -87,3 +89,24 @@ def make_executor(workers: int | None, dask: str | None) -> Executor:
     if dask:
         return DaskExecutor(dask)
     return PoolExecutor(workers or default_workers())
+
+
+@contextlib.contextmanager
+def local_cluster(n_workers: int) -> Iterator[str]:
+    """A Dask cluster of `n_workers` single-threaded worker processes on this machine,
+    every server (scheduler, workers, nannies, HTTP) on loopback and a free port;
+    yields the scheduler's address and shuts everything down on exit. For tests and
+    benchmarks; a real cluster is `dask scheduler` and `dask worker ADDRESS`."""
+    from distributed import LocalCluster
+
+    with LocalCluster(
+        host="127.0.0.1",
+        scheduler_port=0,
+        n_workers=n_workers,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+        silence_logs=logging.ERROR,
+    ) as cluster:
+        yield cluster.scheduler_address
