@@ -48,8 +48,8 @@ def test_payload_fraction_interpolates_masses_and_weighing_valve(f: float) -> No
     p = params_at_payload(empty, loaded, f)
     (m_e, b_e), (m_l, b_l) = _masses("empty"), _masses("loaded")
     assert p.wagon.mass_kg == pytest.approx(m_e + f * (m_l - m_e), rel=1e-12)
-    for got, e, l in zip(p.wagon.bogie_mass_kg, b_e, b_l, strict=True):
-        assert got == pytest.approx(e + f * (l - e), rel=1e-12)
+    for got, e, full in zip(p.wagon.bogie_mass_kg, b_e, b_l, strict=True):
+        assert got == pytest.approx(e + f * (full - e), rel=1e-12)
     assert p.contact == loaded.contact and p.rigging == loaded.rigging  # shared numbers
     # The weighing valve's limit follows the bogie mass (Figure 3: 3.6 bar at 36 t).
     sc = dataclasses.replace(load_scenario("paper-degraded-loaded"))

@@ -162,7 +162,9 @@ BAD = [
 
 
 @pytest.mark.parametrize(("text", "fragment"), BAD)
-def test_bad_matrix_file_is_one_error_line(tmp_path: Path, capsys, text: str, fragment: str) -> None:
+def test_bad_matrix_file_is_one_error_line(
+    tmp_path: Path, capsys, text: str, fragment: str
+) -> None:
     path = _write(tmp_path, text, "bad.toml")
     with pytest.raises(MatrixError) as info:
         load_matrix(str(path))
