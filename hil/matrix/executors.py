@@ -85,6 +85,10 @@ class DaskExecutor:
         self._client.close()
 
 
+# For `dask worker`: its profiler thread takes CPU from a pure-Python run.
+WORKER_ENV = "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False"
+
+
 def make_executor(workers: int | None, dask: str | None) -> Executor:
     if dask:
         return DaskExecutor(dask)
@@ -96,17 +100,23 @@ def local_cluster(n_workers: int) -> Iterator[str]:
     """A Dask cluster of `n_workers` single-threaded worker processes on this machine,
     every server (scheduler, workers, nannies, HTTP) on loopback and a free port;
     yields the scheduler's address and shuts everything down on exit. For tests and
-    benchmarks; a real cluster is `dask scheduler` and `dask worker ADDRESS`."""
+    benchmarks; a real cluster is `dask scheduler` and `dask worker ADDRESS`. The
+    workers' statistical profiler (a thread sampling the stack every 10 ms, CPU a
+    pure-Python run would use) is off, as WORKER_ENV sets it for a real worker."""
+    import dask.config
     from distributed import LocalCluster
 
-    with LocalCluster(
-        host="127.0.0.1",
-        scheduler_port=0,
-        n_workers=n_workers,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=None,
-        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-        silence_logs=logging.ERROR,
-    ) as cluster:
+    with (
+        dask.config.set({"distributed.worker.profile.enabled": False}),
+        LocalCluster(
+            host="127.0.0.1",
+            scheduler_port=0,
+            n_workers=n_workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+            silence_logs=logging.ERROR,
+        ) as cluster,
+    ):
         yield cluster.scheduler_address

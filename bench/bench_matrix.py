@@ -1,0 +1,90 @@
+"""Matrix throughput: runs per second on the process pool and on a local Dask
+cluster, with 1 and 2 workers each, in one run.
+
+Usage: .venv/bin/python bench/bench_matrix.py [--matrix smoke] [--sample N]
+       [--repeats 3] [--controllers off,paper,ideal]
+
+For each executor and worker count: the executor is started and warmed (every worker
+has imported the runner), then the matrix's runs are executed `--repeats` times
+(hil.matrix.schedule.execute, the ideal reference first, then the controllers, as
+`wsp matrix` does; no CSV is written); the figure is runs per wall second, median of
+the repeats, and the scaling is the 2-worker figure over the 1-worker one. The Dask
+cluster listens on loopback only. Wall-clock: another load on the machine lowers the
+figures and the scaling (with other processes on both cores, 2 workers cannot get
+2 cores): each repeat prints the 1-minute load average beside its time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import os
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from hil.matrix.controllers import parse_controllers  # noqa: E402
+from hil.matrix.executors import DaskExecutor, Executor, PoolExecutor, local_cluster  # noqa: E402
+from hil.matrix.schedule import execute, pending_runs  # noqa: E402
+from hil.matrix.spec import SampleSpec, load_matrix  # noqa: E402
+
+
+def _warm(_: object) -> int:
+    import hil.matrix.runner  # noqa: F401
+
+    time.sleep(0.2)  # long enough that every worker gets one
+    return 0
+
+
+def measure(make: Callable[[], Executor], workers: int, args: argparse.Namespace) -> float:
+    spec = load_matrix(args.matrix)
+    cases = spec.cases(SampleSpec(args.sample, 0) if args.sample else None)
+    todo = pending_runs(cases, parse_controllers(args.controllers), ())
+    n_runs = sum(len(v) for v in todo.values())
+    ex = make()
+    try:
+        for f in [ex.submit(_warm, None) for _ in range(2 * workers)]:
+            f.result()
+        rates = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            done = execute(ex, cases, todo, spec.name, lambda rec: None)
+            wall = time.perf_counter() - t0
+            assert done == n_runs
+            rates.append(n_runs / wall)
+            load = os.getloadavg()[0]
+            print(
+                f"  {ex.description}: {n_runs} runs in {wall:.1f} s (load average {load:.1f})",
+                flush=True,
+            )
+    finally:
+        ex.close()
+    return statistics.median(rates)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--matrix", default="smoke")
+    p.add_argument("--sample", type=int, default=0, help="a sample of N cases (0: all)")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--controllers", default="off,paper,ideal")
+    args = p.parse_args()
+    results: dict[str, dict[int, float]] = {"process pool": {}, "Dask (local)": {}}
+    for n in (1, 2):
+        results["process pool"][n] = measure(functools.partial(PoolExecutor, n), n, args)
+    for n in (1, 2):
+        with local_cluster(n) as address:
+            results["Dask (local)"][n] = measure(functools.partial(DaskExecutor, address), n, args)
+    print(f"\nmatrix {args.matrix}, controllers {args.controllers}, median of {args.repeats}")
+    print(f"{'executor':<14}{'1 worker':>14}{'2 workers':>14}{'scaling':>10}")
+    for name, r in results.items():
+        print(f"{name:<14}{r[1]:>10.2f} r/s{r[2]:>10.2f} r/s{r[2] / r[1]:>9.2f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
