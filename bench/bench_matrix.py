@@ -66,13 +66,54 @@ def measure(make: Callable[[], Executor], workers: int, args: argparse.Namespace
     return statistics.median(rates)
 
 
+def cpu_estimate(args: argparse.Namespace) -> None:
+    """CPU seconds per run (process_time, in this process, one run after another) over
+    a seeded sample of the matrix, and what the whole matrix then needs on 2 workers
+    of an otherwise idle machine: the CPU time is what load on the machine does not
+    change, the wall time is."""
+    from hil.matrix.runner import ControllerRun, IdealTask, RunTask, run_controller, run_ideal
+
+    spec = load_matrix(args.matrix)
+    everything = spec.cases()
+    cases = spec.cases(SampleSpec(args.cpu_sample, 1))
+    names = [c.name for c in parse_controllers(args.controllers)]
+    cpu = 0.0
+    runs = 0
+    for case in cases:
+        c0 = time.process_time()
+        ideal = run_ideal(IdealTask(case, spec.name))
+        for name in names:
+            if name != "ideal":
+                run_controller(
+                    RunTask(case, spec.name, ControllerRun(name), ideal.stopping_distance_m)
+                )
+        cpu += time.process_time() - c0
+        runs += len(names)
+    per_case = cpu / len(cases)
+    total = per_case * len(everything)
+    print(
+        f"CPU: {cpu:.1f} s for {runs} runs of {len(cases)} sampled cases "
+        f"({cpu / runs:.3f} s per run); the {len(everything)} cases of {args.matrix}: "
+        f"{total:.0f} CPU s, {total / 2 / 60:.1f} min on 2 idle cores"
+    )
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--matrix", default="smoke")
     p.add_argument("--sample", type=int, default=0, help="a sample of N cases (0: all)")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--controllers", default="off,paper,ideal")
+    p.add_argument(
+        "--cpu-sample",
+        type=int,
+        default=0,
+        help="instead: CPU time per run over N sampled cases, and the matrix's projection",
+    )
     args = p.parse_args()
+    if args.cpu_sample:
+        cpu_estimate(args)
+        return 0
     results: dict[str, dict[int, float]] = {"process pool": {}, "Dask (local)": {}}
     for n in (1, 2):
         results["process pool"][n] = measure(functools.partial(PoolExecutor, n), n, args)

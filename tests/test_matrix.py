@@ -20,7 +20,7 @@ from hil.matrix.controllers import parse_controllers
 from hil.matrix.executors import DaskExecutor, PoolExecutor, local_cluster
 from hil.matrix.programme import ProgrammeResult, run_programme
 from hil.matrix.progress import Progress
-from hil.matrix.results import COLUMNS
+from hil.matrix.results import COLUMNS, read_results
 from hil.matrix.spec import SampleSpec, load_matrix
 
 CONTROLLERS = "off,paper,ideal"
@@ -249,3 +249,52 @@ def test_progress_lines_without_a_terminal() -> None:
     lines = stream.getvalue().splitlines()
     assert lines[0].startswith("smoke: 1/4 runs, ") and "left" in lines[0]
     assert lines[-1].startswith("smoke: 4/4 runs, ") and "left" not in lines[-1]
+
+
+def test_ctrl_c_stops_the_command_cleanly_and_resume_finishes(pool_run, tmp_path: Path) -> None:
+    """SIGINT to `wsp matrix`: exit 130, one line, no traceback, no process left;
+    the rows written stay, and --resume completes the selection."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import psutil
+
+    out = tmp_path / "run"
+    argv = ["matrix", "--matrix", "smoke", "--sample", "3", "--seed", "4", "--out", str(out)]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hil.cli", *argv, "--workers", "2", "--no-figures"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    children: list[psutil.Process] = []
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            children = psutil.Process(proc.pid).children(recursive=True) or children
+            csv_path = out / "results.csv"
+            if csv_path.exists() and len(csv_path.read_text().splitlines()) >= 3:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, "the matrix finished before it could be interrupted"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130
+    assert "Traceback" not in err and err.strip().splitlines()[-1] == "interrupted"
+    assert children  # the pool's processes were seen, and are gone
+    _, alive = psutil.wait_procs(children, timeout=30)
+    assert not alive
+    rows_before = _csv_rows(out / "results.csv")
+    assert 2 <= len(rows_before) < 9
+    assert wsp_main([*argv, "--workers", "2", "--no-figures", "--resume"]) == 0
+    rows = _csv_rows(out / "results.csv")
+    assert rows[: len(rows_before)] == rows_before and len(rows) == 9
+    want = {_key(r): r for r in pool_run[1].rows}
+    for r in read_results(out / "results.csv"):
+        assert r == want[_key(r)]

@@ -6,9 +6,10 @@ values. Every case runs once per controller; the ideal reference runs once per c
 
 Modules, one concept each: `axes` (the axes, their values and grammar), `spec`
 (reading and checking a matrix file), `cases` (expansion, ids, sampling), `build`
-(a case's Scenario and WagonParams), `runner` (the work of one run, in a worker),
-`executors` (process pool and Dask), `schedule` (ideal first, then the controllers,
-results as they finish), `results` (results.csv, append and resume), `summary`,
-`figures`, `progress`, `sweep` (calibration combinations and their ranking),
-`tomlwrite` (writing calibration files).
+(a case's Scenario and WagonParams), `controllers` (the --controller list),
+`runner` (the work of one run, in a worker), `executors` (process pool and Dask),
+`schedule` (ideal first, then the controllers, results as they finish), `results`
+(results.csv, append and resume), `programme` (one matrix run into a folder),
+`summary`, `figures`, `progress`, `sweep` (calibration combinations and their
+ranking), `tomlwrite` (writing calibration files), `errors`.
 """

@@ -12,6 +12,7 @@ import contextlib
 import logging
 import multiprocessing
 import os
+import signal
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Protocol
@@ -37,16 +38,24 @@ def default_workers() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 class PoolExecutor:
     """`workers` local processes, started by a fork server (no threads or open
-    files of the caller leak into them) and reused for every task."""
+    files of the caller leak into them) and reused for every task. They ignore
+    SIGINT: a Ctrl-C reaches the whole process group, and only the caller acts on
+    it (it stops taking results and shuts the pool down)."""
 
     def __init__(self, workers: int) -> None:
         if workers < 1:
             raise ValueError(f"--workers must be >= 1, got {workers}")
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(["hil.matrix.runner"])
-        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        self._pool = ProcessPoolExecutor(
+            max_workers=workers, mp_context=ctx, initializer=_ignore_sigint
+        )
         self.description = f"process pool, {workers} worker(s)"
 
     def submit(self, fn: Callable[[Any], Any], task: Any) -> Future:

@@ -109,6 +109,9 @@ def reproduce_command(matrix_source: str, row: dict[str, Any]) -> str:
 def worst_runs(
     rows: Sequence[dict[str, Any]], crit: Criterion, matrix_source: str, n: int = WORST_N
 ) -> list[dict[str, Any]]:
+    """The `n` worst runs by one criterion (ties in case id order). `ideal` is the
+    reference and never listed; WSP-off is not listed by the criteria measured
+    against WSP-off; locked time lists only runs that locked."""
     pool = [r for r in rows if r[crit.key] is not None and r["controller"] != "ideal"]
     if crit.needs_off:
         pool = [r for r in pool if r["controller"] != "off"]
