@@ -3,7 +3,7 @@
 Usage: .venv/bin/python bench/bench_closed_loop.py [scenario ...]   (default: all)
 
 For each scenario, median of 3 runs of:
-- `wsp sim`: hil.cli.sim.simulate(scenario, params, "paper"), i.e. the ideal reference
+- `wsp sim`: hil.offline.simulate(scenario, params, "paper"), i.e. the ideal reference
   run plus the paper run, what the command does besides printing; the figure is the
   paper run's simulated seconds per wall second of the whole call;
 - `paper run`: hil.offline.run with PaperController alone;
@@ -26,8 +26,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import firmware.core  # noqa: E402
-from hil.cli.sim import simulate  # noqa: E402
-from hil.offline import run  # noqa: E402
+from hil.offline import run, simulate  # noqa: E402
 from hil.paper_controller import PaperController  # noqa: E402
 from plant_sim.params import load_params  # noqa: E402
 from plant_sim.scenario import list_scenarios, load_scenario  # noqa: E402

@@ -30,8 +30,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-TICK_S = 0.1
-GAP_TICKS = 15  # plant_sim.process.REPEAT_GAP_TICKS
+from can_dbc import SYNC_PERIOD_S  # noqa: E402
+from plant_sim.process import REPEAT_GAP_TICKS  # noqa: E402
 
 
 def rss_kib(pid: int) -> int:
@@ -53,8 +53,8 @@ def ticks_per_run(scenario: str) -> int:
 def soak(args: argparse.Namespace) -> int:
     out: Path = args.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
-    total_ticks = int(round(args.hours * 3600 / TICK_S))
-    per_run = ticks_per_run(args.scenario) + GAP_TICKS
+    total_ticks = int(round(args.hours * 3600 / SYNC_PERIOD_S))
+    per_run = ticks_per_run(args.scenario) + REPEAT_GAP_TICKS
     runs = max(1, math.ceil(total_ticks / per_run))
     print(f"soak: {total_ticks} ticks = {runs} runs of {args.scenario} ({per_run} ticks each)")
     env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -152,7 +152,7 @@ def main() -> int:
         argv = [sys.executable, str(Path(__file__).resolve()), "--in-guest",
                 "--hours", str(args.hours), "--scenario", args.scenario,
                 "--out", str(args.out.resolve()), "--sample", str(args.sample)]  # fmt: skip
-        wall_guess = args.hours * 3600 / TICK_S / 60 + 300  # ~60+ ticks/s in the guest
+        wall_guess = args.hours * 3600 / SYNC_PERIOD_S / 60 + 300  # ~60+ ticks/s in the guest
         return run_in_guest(argv, cwd=str(ROOT), timeout_s=wall_guess * 3)
     return soak(args)
 

@@ -20,7 +20,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-N_WHEELSETS = 6
+from firmware.state import N_WHEELSETS
+
 MAX_BANDS = 8
 
 DEFAULT_PATH = Path(__file__).resolve().parent / "calibration" / "default.toml"

@@ -28,11 +28,11 @@ from typing import Any
 
 import numpy as np
 
+from can_dbc import SYNC_PERIOD_S as TICK_S
 from firmware.calibration import load_calibration
 from firmware.faults import NOT_READY, describe
 from hil.faults import parse_spec
 
-TICK_S = 0.1
 DEGRADED_SCENARIOS = (
     "paper-degraded-loaded",
     "degraded-empty",

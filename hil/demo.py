@@ -13,7 +13,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from hil.cli.sim import format_table, simulate
+from hil.metrics import format_table
+from hil.offline import simulate
 from hil.plots import fig8_adhesion, fig9_speeds, fig11_pressures, fig12_decel_distance
 from plant_sim.params import load_params
 from plant_sim.scenario import load_scenario

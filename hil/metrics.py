@@ -58,3 +58,39 @@ def compute_metrics(s: Series, ideal_stopping_distance_m: float) -> dict[str, An
         "min_aux_reservoir_bar": round(float(s.p_aux.min()), 4) if len(s.t) else None,
         "max_cylinder_bar": [round(float(p), 4) for p in s.p_cyl.max(axis=0)],
     }
+
+
+SUMMARY_KEYS = (
+    ("stopping_distance_m", "stopping distance [m]"),
+    ("ideal_stopping_distance_m", "ideal stopping distance [m]"),
+    ("adhesion_utilisation", "adhesion utilisation [-]"),
+    ("stopping_time_s", "stopping time [s]"),
+    ("locked_time_s", "locked time [s]"),
+    ("first_lock_s", "first lock [s]"),
+    ("valve_cycles", "valve cycles per bogie"),
+    ("air_consumed_nl", "air consumed [NL]"),
+    ("min_aux_reservoir_bar", "min aux reservoir [bar g]"),
+)
+"""(metrics key, row label with its unit) of the summary table, in table order."""
+
+
+def format_table(results: dict[str, dict[str, Any]]) -> str:
+    """The summary table of one or more runs' metrics, one column per run name.
+
+    A figure a run lacks (or holds as None) shows as `-`; per-bogie lists as
+    comma-separated values."""
+    names = list(results)
+    width = max(len(label) for _, label in SUMMARY_KEYS)
+    lines = [" " * width + "".join(f"{n:>18}" for n in names)]
+    for key, label in SUMMARY_KEYS:
+        cells = []
+        for n in names:
+            v = results[n].get(key)
+            text = (
+                "-"
+                if v is None
+                else (",".join(str(x) for x in v) if isinstance(v, list) else str(v))
+            )
+            cells.append(f"{text:>18}")
+        lines.append(f"{label:<{width}}" + "".join(cells))
+    return "\n".join(lines)

@@ -1,11 +1,12 @@
 """The in-process runner behind `wsp sim`: plant and controller in one loop.
 
-The controller ticks every 100 ms of plant time on the encoders' latched readings
-(never on plant truth); its valve command reaches the plant after the scenario's
-`valve_latency_s`. Controllers are `off` (valves never energised), `ideal` (the
-physical limit: no valves, every wheelset at min(demand, peak adhesion)) and
-`paper` (the firmware core, through the same input conversion as the firmware
-process).
+The controller ticks on the encoders' latched readings (never on plant truth), once
+every `tick_period_s` of plant time: the calibration's tick for `paper`, the Sync
+period of the DBC (`can_dbc.SYNC_PERIOD_S`, 100 ms) for a controller that does not
+say. Its valve command reaches the plant after the scenario's `valve_latency_s`.
+Controllers are `off` (valves never energised), `ideal` (the physical limit: no
+valves, every wheelset at min(demand, peak adhesion)) and `paper` (the firmware core,
+through the same input conversion as the firmware process).
 """
 
 from __future__ import annotations
@@ -13,20 +14,26 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, NamedTuple, Protocol
 
+from can_dbc import N_BOGIES, SYNC_PERIOD_S
+from hil.metrics import compute_metrics
+from hil.paper_controller import PaperController
 from hil.series import Series, SeriesBuilder
 from plant_sim.encoder import EncoderBank
-from plant_sim.params import N_BOGIES, WagonParams
+from plant_sim.params import WagonParams
 from plant_sim.plant import BAR, Plant
 from plant_sim.scenario import Scenario
 
 CONTROLLERS = ("off", "paper", "ideal")
-TICK_S = 0.1
 
 
 class ValveController(Protocol):
-    """What the loop asks of a controller once per tick."""
+    """What the loop asks of a controller once per tick.
+
+    A controller may also have a `tick_period_s` attribute (seconds of plant time
+    between two ticks, a whole number of plant time steps); without one it ticks at
+    the Sync period, `SYNC_PERIOD_S`."""
 
     def tick(self, k: int, encoders: EncoderBank, no_cmd: list[int], nc_cmd: list[int]) -> None:
         """Read the latched encoder readings, write the valve command in place."""
@@ -34,6 +41,8 @@ class ValveController(Protocol):
 
 class OffController:
     """No WSP: valves stay de-energised (fill)."""
+
+    tick_period_s = SYNC_PERIOD_S
 
     def tick(self, k: int, encoders: EncoderBank, no_cmd: list[int], nc_cmd: list[int]) -> None:
         for b in range(N_BOGIES):
@@ -46,6 +55,7 @@ class RunResult:
     series: Series
     plant: Plant
     ticks: int
+    """controller ticks run (for `ideal`, the ticks a controller would have run)"""
 
 
 def record(plant: Plant, rec: SeriesBuilder) -> None:
@@ -65,6 +75,22 @@ def record(plant: Plant, rec: SeriesBuilder) -> None:
     )
 
 
+def steps_per_tick(tick_period_s: float, scenario: Scenario) -> int:
+    """Plant time steps in one controller tick; ValueError unless it is a whole number.
+
+    The core's timers and limits are scaled by its calibrated tick (firmware.core.init),
+    so the loop ticks at exactly that period or not at all."""
+    h = scenario.run.time_step_s
+    n = tick_period_s / h
+    if round(n) < 1 or abs(n - round(n)) > 1e-6:
+        raise ValueError(
+            f"controller tick (calibration timing.tick_period_s) = {tick_period_s} s is not "
+            f"a whole number of plant time steps (run.time_step_s = {h} s of scenario "
+            f"{scenario.name}); choose a tick that the step divides, e.g. {SYNC_PERIOD_S}"
+        )
+    return int(round(n))
+
+
 def run(
     params: WagonParams,
     scenario: Scenario,
@@ -81,7 +107,7 @@ def run(
         plant_hook(plant)
     ctl = controller or OffController()
     h = scenario.run.time_step_s
-    n_tick = int(round(TICK_S / h))
+    n_tick = steps_per_tick(getattr(ctl, "tick_period_s", SYNC_PERIOD_S), scenario)
     n_latency = int(round(scenario.run.valve_latency_s / h))
     n_record = int(round(scenario.run.record_period_s / h))
     pending: deque[tuple[int, list[int], list[int]]] = deque()
@@ -111,3 +137,49 @@ def run(
         stopping_distance_m=plant.distance_since_brake,
     )
     return RunResult(series=series, plant=plant, ticks=k)
+
+
+def make_controller(
+    name: str, sc: Scenario, calibration: str | None = None
+) -> ValveController | None:
+    """The valve controller called `name` (one of CONTROLLERS) for scenario `sc`, or
+    None for `off` and `ideal` (which `run` plays without one). `calibration` is the
+    calibration file of `paper` (default: firmware/calibration/default.toml)."""
+    if name not in CONTROLLERS:
+        raise ValueError(f"controller {name!r} unknown; use one of {', '.join(CONTROLLERS)}")
+    if name == "paper":
+        return PaperController.from_scenario(sc, calibration)
+    return None
+
+
+class Simulation(NamedTuple):
+    """One `wsp sim` run: the run itself and its metrics (compute_metrics, plus the
+    controller, the scenario and parameter files and the run settings)."""
+
+    result: RunResult
+    metrics: dict[str, Any]
+
+
+def simulate(
+    sc: Scenario, params: WagonParams, controller: str, calibration: str | None = None
+) -> Simulation:
+    """Run `controller` and the ideal reference; return the run and its metrics."""
+    ideal = run(params, sc, None, ideal=True)
+    res = (
+        ideal
+        if controller == "ideal"
+        else run(params, sc, make_controller(controller, sc, calibration))
+    )
+    metrics = compute_metrics(res.series, ideal.series.stopping_distance_m)
+    metrics.update(
+        {
+            "controller": controller,
+            "scenario": sc.name,
+            "scenario_file": sc.source_path,
+            "parameter_file": params.source_path,
+            "time_step_s": sc.run.time_step_s,
+            "flow_model": sc.run.flow_model,
+            "valve_latency_s": sc.run.valve_latency_s,
+        }
+    )
+    return Simulation(res, metrics)

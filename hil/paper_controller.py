@@ -7,8 +7,8 @@ import dataclasses
 
 from firmware.board import Board
 from firmware.calibration import Calibration, load_calibration
+from firmware.state import N_BOGIES, N_WHEELSETS
 from plant_sim.encoder import EncoderBank
-from plant_sim.params import N_BOGIES, N_WHEELSETS
 from plant_sim.scenario import Scenario
 
 
@@ -34,6 +34,11 @@ class PaperController:
         cls, sc: Scenario, calibration: str | None = None, debug: bool = False
     ) -> PaperController:
         return cls(Board(calibration_for(sc, calibration), debug=debug))
+
+    @property
+    def tick_period_s(self) -> float:
+        """The calibrated tick: the loop calls `tick` this often (plant time)."""
+        return self.board.calibration.tick_period_s
 
     def tick(self, k: int, encoders: EncoderBank, no_cmd: list[int], nc_cmd: list[int]) -> None:
         b = self.board

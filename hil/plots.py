@@ -10,9 +10,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from can_dbc import N_WHEELSETS  # noqa: E402
 from hil.series import Series  # noqa: E402
 from plant_sim.adhesion import contact_patch, creep_force  # noqa: E402
-from plant_sim.params import G_MPS2, N_WHEELSETS, WagonParams  # noqa: E402
+from plant_sim.params import G_MPS2, WagonParams  # noqa: E402
 
 BOGIE_NAMES = ("bogie 1 (extremity)", "bogie 2 (middle)", "bogie 3 (extremity)")
 

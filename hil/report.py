@@ -20,10 +20,10 @@ from typing import Any
 
 import numpy as np
 
+from can_dbc import N_BOGIES, N_WHEELSETS, SYNC_PERIOD_S
 from hil.metrics import LOCK_RATIO, LOCK_SPEED_MPS, compute_metrics
 from hil.trace import TraceError, TraceRun, read_trace, trace_in
 
-TICK_S = 0.1
 TRUTH_ONLY_KEYS = (
     "stopping_distance_m",
     "stopping_time_s",
@@ -77,7 +77,7 @@ def _controller_times(run: TraceRun, stamps: list[float]) -> np.ndarray:
 def controller_metrics(run: TraceRun, notes: list[str]) -> tuple[dict[str, Any], dict[str, Any]]:
     """Metrics from WspStatus, WspCreep and ValveCommand alone; and the series to plot."""
     vcs = [vc for vc in run.valve_commands]
-    if vcs and len(vcs) > 1 and vcs[-1].no == (0, 0, 0) and vcs[-1].nc == (0, 0, 0):
+    if vcs and len(vcs) > 1 and vcs[-1].no == (0,) * N_BOGIES and vcs[-1].nc == (0,) * N_BOGIES:
         vcs = vcs[:-1]  # the safe-state command at SIGTERM is not a tick
     m: dict[str, Any] = {k: None for k in TRUTH_ONLY_KEYS}
     m["stopped"] = None
@@ -89,7 +89,7 @@ def controller_metrics(run: TraceRun, notes: list[str]) -> tuple[dict[str, Any],
         fill = (no == 0) & (nc == 0)
         cycles = (fill[:-1] & ~fill[1:]).sum(axis=0) + (~fill[0]).astype(int)
         m["valve_cycles"] = [int(c) for c in cycles]
-        m["time_out_of_fill_s"] = [round(float(n * TICK_S), 3) for n in (~fill).sum(axis=0)]
+        m["time_out_of_fill_s"] = [round(float(n * SYNC_PERIOD_S), 3) for n in (~fill).sum(axis=0)]
         plot["vc_t"] = _controller_times(run, [vc.timestamp for vc in vcs])
         plot["no"], plot["nc"] = no, nc
     else:
@@ -102,19 +102,19 @@ def controller_metrics(run: TraceRun, notes: list[str]) -> tuple[dict[str, Any],
         plot["t"], plot["v_est"] = t, v
         moving = v > LOCK_SPEED_MPS
         if any(s.creep is not None for s in status):
-            creep = np.asarray([s.creep if s.creep else (math.nan,) * 6 for s in status])
+            creep = np.asarray([s.creep if s.creep else (math.nan,) * N_WHEELSETS for s in status])
             plot["creep"] = creep
             with np.errstate(invalid="ignore"):
                 mc = np.where(moving[:, None], creep, -np.inf).max(axis=0)
                 locked = ((creep > 1.0 - LOCK_RATIO) & moving[:, None]).any(axis=1)
             m["estimated_max_creep"] = [round(float(c), 4) if np.isfinite(c) else None for c in mc]
-            m["estimated_locked_time_s"] = round(float(locked.sum() * TICK_S), 3)
+            m["estimated_locked_time_s"] = round(float(locked.sum() * SYNC_PERIOD_S), 3)
         ready = np.nonzero(v > 0)[0]
         if len(ready):
             start = ready[0]
             after = np.nonzero(v[start:] <= 0.0)[0]
             end = start + after[0] if len(after) else len(v) - 1
-            dist = float(np.sum(v[start:end]) * TICK_S)
+            dist = float(np.sum(v[start:end]) * SYNC_PERIOD_S)
             m["estimated_distance_m"] = round(dist, 3)
             m["estimated_stop_s"] = round(float(t[end]), 3) if len(after) else None
         m["faults_seen"] = sorted({s.faults for s in status if s.faults})
@@ -227,7 +227,7 @@ def _controller_plots(plot: dict[str, Any], out: Path) -> list[Path]:
     if "t" in plot:
         fig, ax = plt.subplots(figsize=(9, 4.5))
         if "creep" in plot:
-            for j in range(6):
+            for j in range(N_WHEELSETS):
                 w = plot["v_est"] * (1.0 - plot["creep"][:, j])
                 ax.plot(plot["t"], w * 3.6, lw=0.9, label=f"wheelset {j + 1} (VEst (1 - creep))")
         ax.plot(plot["t"], plot["v_est"] * 3.6, "k", lw=2.0, label="VEst")
@@ -245,7 +245,7 @@ def _controller_plots(plot: dict[str, Any], out: Path) -> list[Path]:
         mode = np.where(
             plot["no"] == 0, np.where(plot["nc"] == 0, 0, 3), np.where(plot["nc"] == 0, 1, 2)
         )
-        fig, axes = plt.subplots(3, 1, figsize=(9, 6), sharex=True)
+        fig, axes = plt.subplots(N_BOGIES, 1, figsize=(9, 6), sharex=True)
         for b, ax in enumerate(axes):
             ax.step(plot["vc_t"], mode[:, b], "r", where="post", lw=0.8)
             ax.set_yticks([0, 1, 2, 3], ["fill", "hold", "release", "both"])

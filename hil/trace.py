@@ -30,11 +30,8 @@ from typing import IO, Any
 import can
 import numpy as np
 
-from can_dbc import Codec, FrameError, UnknownFrameError
+from can_dbc import N_BOGIES, N_WHEELSETS, Codec, FrameError, UnknownFrameError
 from hil.series import Series
-
-N_WHEELSETS = 6
-N_BOGIES = 3
 
 FLAG_EXTENDED = 1
 FLAG_REMOTE = 2

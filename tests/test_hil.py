@@ -17,8 +17,7 @@ import can
 import pytest
 
 from can_dbc import Codec
-from hil.cli.sim import simulate
-from hil.offline import run
+from hil.offline import run, simulate
 from hil.paper_controller import PaperController
 from hil.trace import read_trace
 from hil.vcan import host_has_vcan

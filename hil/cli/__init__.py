@@ -10,11 +10,10 @@ import argparse
 import importlib
 import sys
 
+from hil.errors import UserError
+from plant_sim.errors import PlantInputError
+
 SUBCOMMANDS = ("sim", "hil", "replay", "play", "report", "faults")
-
-
-class UserError(Exception):
-    """A problem with the user's input, reported without a traceback."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -30,8 +29,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from plant_sim.errors import PlantInputError
-
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

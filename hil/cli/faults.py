@@ -9,6 +9,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from hil.errors import UserError
+
 
 def add_subparser(sub: Any) -> None:
     p = sub.add_parser("faults", help="run the fault-injection campaign over HIL")
@@ -33,7 +35,6 @@ def _matrix(args: argparse.Namespace) -> tuple[tuple[str, ...], tuple[str, ...]]
 
 
 def main(args: argparse.Namespace) -> int:
-    from hil.cli import UserError
     from hil.faults import parse_spec
 
     scenarios, faults = _matrix(args)

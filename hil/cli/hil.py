@@ -9,6 +9,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from hil.errors import UserError
+
 
 def add_subparser(sub: Any) -> None:
     p = sub.add_parser("hil", help="run firmware and plant as processes over CAN, record, report")
@@ -86,8 +88,6 @@ def guest_argv(args: argparse.Namespace) -> list[str]:
 
 
 def main(args: argparse.Namespace) -> int:
-    from hil.cli import UserError
-
     if not 0 <= args.rt_priority <= 99:
         raise UserError(f"--rt-priority must be from 0 to 99, not {args.rt_priority}")
     if getattr(args, "fault", None):
@@ -147,7 +147,7 @@ def main(args: argparse.Namespace) -> int:
 
 
 def _print_summary(m: dict[str, Any]) -> None:
-    from hil.cli.sim import format_table
+    from hil.metrics import format_table
 
     print(
         f"HIL {m.get('mode')} run of {m.get('scenario')} on {m.get('interface')}:{m.get('channel')}"

@@ -11,6 +11,8 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from hil.errors import UserError
+
 
 def _loops(text: str) -> int | None:
     if text.lower() in ("inf", "infinite", "forever"):
@@ -97,7 +99,6 @@ def main(args: argparse.Namespace) -> int:
     import can
 
     from can_dbc.bus import BusOpenError, open_bus
-    from hil.cli import UserError
     from hil.player import Player, select_frames
     from hil.trace import read_raw, trace_in
 

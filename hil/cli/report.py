@@ -29,7 +29,7 @@ def add_subparser(sub: Any) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from hil.cli.sim import format_table
+    from hil.metrics import format_table
     from hil.report import make_report
 
     metrics, written = make_report(

@@ -7,8 +7,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from hil.metrics import compute_metrics
-from hil.offline import CONTROLLERS, RunResult, run
+from hil.metrics import format_table
+from hil.offline import CONTROLLERS, run, simulate
 from plant_sim.params import WagonParams, load_params
 from plant_sim.scenario import Scenario, load_scenario
 
@@ -37,66 +37,6 @@ def scenario_from_args(args: argparse.Namespace) -> tuple[Scenario, WagonParams]
     sc = load_scenario(args.scenario, **overrides)
     params = load_params(args.params or sc.wagon)
     return sc, params
-
-
-def make_controller(name: str, sc: Scenario) -> Any:
-    if name == "paper":
-        from hil.paper_controller import PaperController
-
-        return PaperController.from_scenario(sc)
-    return None
-
-
-def simulate(
-    sc: Scenario, params: WagonParams, controller: str
-) -> tuple[RunResult, dict[str, Any]]:
-    """Run `controller` and the ideal reference; return the run and its metrics."""
-    ideal = run(params, sc, None, ideal=True)
-    res = ideal if controller == "ideal" else run(params, sc, make_controller(controller, sc))
-    metrics = compute_metrics(res.series, ideal.series.stopping_distance_m)
-    metrics.update(
-        {
-            "controller": controller,
-            "scenario": sc.name,
-            "scenario_file": sc.source_path,
-            "parameter_file": params.source_path,
-            "time_step_s": sc.run.time_step_s,
-            "flow_model": sc.run.flow_model,
-            "valve_latency_s": sc.run.valve_latency_s,
-        }
-    )
-    return res, metrics
-
-
-SUMMARY_KEYS = (
-    ("stopping_distance_m", "stopping distance [m]"),
-    ("ideal_stopping_distance_m", "ideal stopping distance [m]"),
-    ("adhesion_utilisation", "adhesion utilisation [-]"),
-    ("stopping_time_s", "stopping time [s]"),
-    ("locked_time_s", "locked time [s]"),
-    ("first_lock_s", "first lock [s]"),
-    ("valve_cycles", "valve cycles per bogie"),
-    ("air_consumed_nl", "air consumed [NL]"),
-    ("min_aux_reservoir_bar", "min aux reservoir [bar g]"),
-)
-
-
-def format_table(results: dict[str, dict[str, Any]]) -> str:
-    names = list(results)
-    width = max(len(label) for _, label in SUMMARY_KEYS)
-    lines = [" " * width + "".join(f"{n:>18}" for n in names)]
-    for key, label in SUMMARY_KEYS:
-        cells = []
-        for n in names:
-            v = results[n].get(key)
-            text = (
-                "-"
-                if v is None
-                else (",".join(str(x) for x in v) if isinstance(v, list) else str(v))
-            )
-            cells.append(f"{text:>18}")
-        lines.append(f"{label:<{width}}" + "".join(cells))
-    return "\n".join(lines)
 
 
 def main(args: argparse.Namespace) -> int:
