@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from can_dbc import N_WHEELSETS
 from hil.series import Series
 
 LOCK_SPEED_MPS = 1.0  # a lock counts only while the vehicle is above this speed
@@ -33,7 +34,7 @@ def compute_metrics(s: Series, ideal_stopping_distance_m: float) -> dict[str, An
     first_lock = float(s.t[locked_any][0] - s.t_brake) if locked_any.any() else None
     with np.errstate(divide="ignore", invalid="ignore"):
         creep = np.where(moving[:, None], (s.v[:, None] - s.wheel_speed) / s.v[:, None], 0.0)
-    max_creep = [round(float(c), 6) for c in creep.max(axis=0)] if len(s.t) else [0.0] * 6
+    max_creep = [round(float(c), 6) for c in creep.max(axis=0)] if len(s.t) else [0.0] * N_WHEELSETS
     mode_fill = (s.no_cmd == 0) & (s.nc_cmd == 0)
     leaving_fill = mode_fill[:-1] & ~mode_fill[1:]
     valve_cycles = [int(n) for n in leaving_fill.sum(axis=0)]

@@ -11,13 +11,26 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-N_COLUMNS = 26  # t, v, x, accel, 6 wheels, 3 cyl, 3 wv, 2 aux, mbp, 3 no, 3 nc, air
-FIELDS = (
-    "t",  # s, plant time
-    "v",  # m/s, vehicle speed
-    "x",  # m, distance since the brake command
-    "accel",  # m/s^2, vehicle acceleration (negative when braking)
+from can_dbc import N_BOGIES, N_WHEELSETS
+
+N_AUX_RESERVOIRS = 2  # the plant's auxiliary reservoirs (plant_sim.plant.Plant.p_aux_g)
+COLUMNS: tuple[tuple[str, int | None], ...] = (
+    ("t", None),
+    ("v", None),
+    ("x", None),
+    ("accel", None),
+    ("wheel_speed", N_WHEELSETS),
+    ("p_cyl", N_BOGIES),
+    ("p_wv", N_BOGIES),
+    ("p_aux", N_AUX_RESERVOIRS),
+    ("mbp", None),
+    ("no_cmd", N_BOGIES),
+    ("nc_cmd", N_BOGIES),
+    ("air_nl", None),
 )
+"""A row's fields in order, as SeriesBuilder.append writes them: (name, number of
+columns, None for a single value)."""
+N_COLUMNS = sum(1 if n is None else n for _, n in COLUMNS)
 
 
 @dataclass
@@ -70,21 +83,14 @@ class Series:
     @classmethod
     def from_rows(cls, rows: list[tuple[float, ...]], **scalars: float | bool) -> Series:
         a = np.asarray(rows, dtype=float).reshape(-1, N_COLUMNS)
-        return cls(
-            t=a[:, 0],
-            v=a[:, 1],
-            x=a[:, 2],
-            accel=a[:, 3],
-            wheel_speed=a[:, 4:10],
-            p_cyl=a[:, 10:13],
-            p_wv=a[:, 13:16],
-            p_aux=a[:, 16:18],
-            mbp=a[:, 18],
-            no_cmd=a[:, 19:22].astype(int),
-            nc_cmd=a[:, 22:25].astype(int),
-            air_nl=a[:, 25],
-            **scalars,  # type: ignore[arg-type]
-        )
+        columns: dict[str, np.ndarray] = {}
+        i = 0
+        for name, n in COLUMNS:
+            columns[name] = a[:, i] if n is None else a[:, i : i + n]
+            i += 1 if n is None else n
+        columns["no_cmd"] = columns["no_cmd"].astype(int)
+        columns["nc_cmd"] = columns["nc_cmd"].astype(int)
+        return cls(**columns, **scalars)  # type: ignore[arg-type]
 
     def bogie_mode(self) -> np.ndarray:
         """(n, 3) WSP status per bogie: 0 fill, 1 hold, 2 release, 3 both open."""
