@@ -47,9 +47,9 @@ class Calibration:
     """Controller calibration in engineering units (see default.toml for the sources)."""
 
     pulses_per_rev: int
-    """pulses/rev, encoder of every wheelset. Source: project brief (100)."""
+    """pulses/rev, encoder of every wheelset (100; docs/physics.md, "Encoders")."""
     wheel_radius_m: tuple[float, ...]
-    """m, rolling radius of wheelsets 0..5. Source: 920 mm wheels (notes/physics.md)."""
+    """m, rolling radius of wheelsets 0..5. Source: 920 mm wheels (docs/physics.md)."""
     tick_period_s: float
     """s, controller tick period (nominal dt of eq 16-17). Source: paper sec. 2 (10 Hz)."""
     a_min_mps2: float
@@ -63,7 +63,7 @@ class Calibration:
     safety_timer_s: float = 5.0
     """s, longest time a bogie's valve pair may stay out of fill without a break; then
     that bogie's WSP is inhibited until standstill. Source: WABCO's "standard" 5 s
-    (notes/physics.md); see default.toml."""
+    (docs/physics.md, "Safety timer"); see default.toml."""
     wheel_accel_max_mps2: float = 60.0
     """m/s^2, largest change of a wheelset's peripheral speed per second that is
     physically possible; a larger jump between two ticks marks the encoder faulty."""

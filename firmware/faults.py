@@ -55,8 +55,9 @@ WIDTH_VIOLATION = 1 << 6
 
 WHEEL_STALE = 1 << 7
 """A wheelset's reading was delivered as valid but its sample time had not advanced
-by at least half a tick since the previous usable one (a stuck input stage or a
-replayed frame).  The wheelset is judged faulty (latched, see WHEEL_FAULTY_0)."""
+by at least a tenth of a tick (``CoreState.min_advance_us``) since the previous usable
+one (a stuck input stage or a replayed frame).  The wheelset is judged faulty (latched,
+see WHEEL_FAULTY_0)."""
 
 WHEEL_INVALID_SHIFT = 8
 WHEEL_INVALID_0 = 1 << WHEEL_INVALID_SHIFT

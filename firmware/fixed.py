@@ -103,11 +103,6 @@ def to_fixed(x: float, scale: int | float) -> int:
     return -int(math.floor(-y + 0.5))
 
 
-def q16_to_float(q: int) -> float:
-    """Q16.16 speed or Q16 creep to float (for tests, logs and people)."""
-    return q / Q16_ONE
-
-
 # --- integer helpers (step and what it calls) ---------------------------------------------
 def sat32(x: int) -> int:
     """Saturate an int64 intermediate to int32 (C: clamp then cast)."""

@@ -272,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
             node.run_realtime(stats)
     except KeyboardInterrupt:
         pass
-    except Exception as exc:  # noqa: BLE001 - any failure ends in the safe state, one line
+    except Exception as exc:  # any failure ends in the safe state, one line
         node.last_error = f"internal error: {type(exc).__name__}: {exc}"
     finally:
         try:
@@ -280,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             try:
                 bus.shutdown()
-            except Exception:  # noqa: BLE001 - a bus already gone cannot be shut cleanly
+            except Exception:  # a bus already gone cannot be shut cleanly
                 pass
     stats.update(
         ticks=node.ticks,

@@ -13,8 +13,8 @@ Decision per bogie (paper sec. 3, last paragraph):
 - v_est < cut-off (3 km/h): OFF, valves de-energised (NO=0, NC=0).
 - any of the bogie's wheelsets with a speed has creep > threshold: RELEASE (NO=1, NC=1).
 - otherwise (all at or below): FILL (NO=0, NC=0).
-HOLD (NO=1, NC=0) exists in the seams but the paper's logic never commands it; the
-code is reserved for a later issue.  There is no hysteresis and no timer: the decision
+HOLD (NO=1, NC=0) exists in the seams and has a state code, but the paper's logic
+never commands it.  There is no hysteresis and no timer: the decision
 is made afresh each tick, as in the paper.  Decisions agree with exact arithmetic
 except when a creep lies within its error bound (+ THRESHOLD_ERROR) of the threshold, or
 v_est within its bound (+ SPEED_LIMIT_ERROR_MPS) of a band edge or the cut-off.

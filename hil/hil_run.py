@@ -308,9 +308,9 @@ def run_hil_fault(st: HilSettings) -> tuple[int, dict[str, Any]]:
         rec = BurstRecorder(bus, [writer, *extra])
         rec.start()
         recorders.append(rec)
-    fw_log: IO[str] = open(out / "firmware.log", "w")  # noqa: SIM115
-    plant_log: IO[str] = open(out / "plant.log", "w")  # noqa: SIM115
-    gw_log: IO[str] = open(out / "gateway.log", "w")  # noqa: SIM115
+    fw_log: IO[str] = open(out / "firmware.log", "w")
+    plant_log: IO[str] = open(out / "plant.log", "w")
+    gw_log: IO[str] = open(out / "gateway.log", "w")
     fw: subprocess.Popen[str] | None = None
     gw: subprocess.Popen[str] | None = None
     plant: subprocess.Popen[str] | None = None
@@ -447,8 +447,8 @@ def run_hil(st: HilSettings) -> tuple[int, dict[str, Any]]:
     watch = _Activity()
     notifier = BurstRecorder(rec_bus, [log_writer, blf_writer, watch])
     notifier.start()
-    fw_log: IO[str] = open(out / "firmware.log", "w")  # noqa: SIM115
-    plant_log: IO[str] = open(out / "plant.log", "w")  # noqa: SIM115
+    fw_log: IO[str] = open(out / "firmware.log", "w")
+    plant_log: IO[str] = open(out / "plant.log", "w")
     fw: subprocess.Popen[str] | None = None
     plant: subprocess.Popen[str] | None = None
     t0 = time.monotonic()

@@ -116,7 +116,7 @@ def _iter_candump(path: Path, f: IO[str]) -> Iterator[RawFrame]:
     fromhex = bytes.fromhex
     lineno = 0
     try:
-        for lineno, line in enumerate(f, 1):  # noqa: B007 - lineno is used after the loop
+        for lineno, line in enumerate(f, 1):  # lineno is used after the loop
             parts = line.split()
             n = len(parts)
             if n != 3:
@@ -171,7 +171,7 @@ def _iter_python_can(path: Path) -> Iterator[RawFrame]:
         reader: Any = can.LogReader(str(path))
     except ValueError as exc:
         raise TraceError(f"{path}: not a trace python-can reads ({exc})") from None
-    except Exception as exc:  # noqa: BLE001 - any reader failure is a bad file
+    except Exception as exc:  # any reader failure is a bad file
         raise TraceError(f"{path}: cannot open as a trace: {exc}") from None
     n = 0
     it: Iterator[can.Message] = iter(reader)
@@ -181,7 +181,7 @@ def _iter_python_can(path: Path) -> Iterator[RawFrame]:
                 msg = next(it)
             except StopIteration:
                 break
-            except Exception as exc:  # noqa: BLE001 - the readers raise many kinds
+            except Exception as exc:  # the readers raise many kinds
                 raise TraceError(
                     f"{path}: unreadable after frame {n} (frame {n + 1}): {exc}"
                 ) from None
@@ -210,7 +210,7 @@ def iter_raw(path: str | Path) -> Iterator[RawFrame]:
     if real == ".log":
         try:
             f: IO[str] = (
-                gzip.open(path, "rt", encoding="ascii") if gz else open(path, encoding="ascii")  # noqa: SIM115
+                gzip.open(path, "rt", encoding="ascii") if gz else open(path, encoding="ascii")
             )
         except OSError as exc:
             raise TraceError(f"{path}: cannot open: {exc}") from None
@@ -237,21 +237,6 @@ def trace_in(path: str | Path) -> Path:
                 return p / name
         raise TraceError(f"{p}: a folder without a trace (trace.log or trace.blf)")
     return p
-
-
-def iter_frames(path: Path) -> Iterator[can.Message]:
-    """Yield the frames of a trace as can.Message (TraceError naming the line or frame)."""
-    for ts, aid, data, flags, channel, _where in iter_raw(path):
-        yield can.Message(
-            timestamp=ts,
-            arbitration_id=aid,
-            data=data,
-            is_extended_id=bool(flags & FLAG_EXTENDED),
-            is_remote_frame=bool(flags & FLAG_REMOTE),
-            is_error_frame=bool(flags & FLAG_ERROR),
-            is_fd=bool(flags & FLAG_FD),
-            channel=channel or None,
-        )
 
 
 def decode_raw(codec: Codec, frame: RawFrame, *, scaling: bool = True) -> tuple[str, Any]:

@@ -1,11 +1,10 @@
-"""Host-side SocketCAN vcan helpers: is there a usable vcan0, and how to make one."""
+"""Host-side SocketCAN: is there a usable vcan0 (``make vcan`` creates one)."""
 
 from __future__ import annotations
 
-import os
 import socket
 
-__all__ = ["host_has_vcan", "setup_host_vcan_commands"]
+__all__ = ["host_has_vcan"]
 
 
 def host_has_vcan(channel: str = "vcan0") -> bool:
@@ -20,13 +19,3 @@ def host_has_vcan(channel: str = "vcan0") -> bool:
     except OSError:
         return False
     return True
-
-
-def setup_host_vcan_commands(channel: str = "vcan0") -> list[list[str]]:
-    """The commands ``make vcan`` runs to create ``channel`` (with sudo when not root)."""
-    sudo = [] if os.geteuid() == 0 else ["sudo"]
-    return [
-        [*sudo, "modprobe", "vcan"],
-        [*sudo, "ip", "link", "add", "dev", channel, "type", "vcan"],
-        [*sudo, "ip", "link", "set", "up", channel],
-    ]

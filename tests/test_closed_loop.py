@@ -1,4 +1,4 @@
-"""The controller core closed-loop against the plant: the issue's "Done when".
+"""The controller core closed-loop against the plant: what the paper's controller must do.
 
 Over every scenario in hil/scenarios, run in-process as `wsp sim` runs them
 (hil.offline.run with PaperController, and the `off` and `ideal` references):

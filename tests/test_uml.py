@@ -2,7 +2,7 @@
 
 These tests boot the guest (about 1-2 s each) and must fail, not skip, when no
 vcan0 can be had: the hardware-in-the-loop suite depends on it.  The first run
-fetches the kernel into the cache (see ``hil.uml.cache_dir``).
+fetches the kernel into the cache (see ``hil.uml.cache.cache_dir``).
 """
 
 from __future__ import annotations
@@ -171,8 +171,8 @@ def test_guest_dying_early_is_reported_and_cleaned(tmp_path: Path, capsys) -> No
 
 _OWNER = """
 import sys, uuid
+uuid.uuid4 = lambda: uuid.UUID(sys.argv[1])  # a umid the test knows beforehand
 from hil import uml
-uml.uuid.uuid4 = lambda: uuid.UUID(sys.argv[1])  # a umid the test knows beforehand
 uml.run_guest(["sleep", "60"], cwd=sys.argv[2], timeout_s=120)
 """
 
