@@ -1,7 +1,7 @@
 """HIL over a real SocketCAN vcan0: firmware and plant as separate processes.
 
 Uses the host's vcan0 when it has one; otherwise boots the User-Mode Linux guest
-(hil/uml.py), which has a real vcan0. When neither can be had these tests FAIL:
+(hil/uml/), which has a real vcan0. When neither can be had these tests FAIL:
 a HIL check that did not run is not a pass.
 """
 

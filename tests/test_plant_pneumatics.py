@@ -1,6 +1,6 @@
 """Valve flow laws, weighing valve and distributor (plant_sim.pneumatics).
 
-Reference values are worked out by hand from ISO 6358 (physics.md), paper eq (12)-(13)
+Reference values are worked out by hand from ISO 6358 (docs/physics.md), paper eq (12)-(13)
 with the units made explicit, and Figure 3; the arithmetic is in the comments.
 """
 
