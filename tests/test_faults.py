@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # --- grammar -------------------------------------------------------------------------------
 
 
-def test_every_example_of_the_issue_parses() -> None:
+def test_every_fault_of_the_campaign_parses() -> None:
     for spec in campaign.FULL_FAULTS + campaign.REDUCED_FAULTS:
         f = parse_spec(spec).faults[0]
         assert f.kind == spec.split(":")[0]
@@ -79,11 +79,13 @@ def test_windows() -> None:
     assert parse_fault("loss:p=0.2").active(0.0) and parse_fault("loss:p=0.2").active(1e4)
 
 
-def test_cli_rejects_a_bad_spec_with_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_rejects_a_bad_spec_with_one_line(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
     from hil.cli import main
 
-    rc = main(["hil", "--scenario", "paper-degraded-loaded", "--out", "/tmp/x", "--fault",
-               "loss:p=2"])  # fmt: skip
+    rc = main(["hil", "--scenario", "paper-degraded-loaded", "--out", str(tmp_path / "x"),
+               "--fault", "loss:p=2"])  # fmt: skip
     assert rc == 2
     err = capsys.readouterr().err
     assert err.startswith("error: fault 'loss': p=2 out of range") and err.count("\n") == 1

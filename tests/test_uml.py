@@ -13,6 +13,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import textwrap
 import time
 from pathlib import Path
@@ -111,7 +112,7 @@ def _leftovers(res: uml.GuestResult) -> list[str]:
 
 def _assert_clean(res: uml.GuestResult) -> None:
     assert _leftovers(res) == []
-    assert not list(Path(os.environ.get("TMPDIR", "/tmp")).glob(f"{res.umid}-*"))
+    assert not list(Path(tempfile.gettempdir()).glob(f"{res.umid}-*"))
 
 
 def test_frames_cross_vcan0_between_two_processes(tmp_path: Path) -> None:
@@ -205,7 +206,7 @@ def test_guest_dies_with_the_process_that_booted_it(tmp_path: Path, sig: int) ->
     while time.monotonic() < deadline and _leftovers(res):
         time.sleep(0.2)
     left = _leftovers(res)
-    for d in Path(os.environ.get("TMPDIR", "/tmp")).glob(f"{umid_prefix}-*"):
+    for d in Path(tempfile.gettempdir()).glob(f"{umid_prefix}-*"):
         if sig == signal.SIGTERM:
             left.append(f"work directory {d} left behind")
         shutil.rmtree(d, ignore_errors=True)  # after SIGKILL nobody could remove it
