@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from can_dbc import N_WHEELSETS
 from hil.series import Series
 
 LOCK_SPEED_MPS = 1.0  # a lock counts only while the vehicle is above this speed
@@ -33,7 +34,7 @@ def compute_metrics(s: Series, ideal_stopping_distance_m: float) -> dict[str, An
     first_lock = float(s.t[locked_any][0] - s.t_brake) if locked_any.any() else None
     with np.errstate(divide="ignore", invalid="ignore"):
         creep = np.where(moving[:, None], (s.v[:, None] - s.wheel_speed) / s.v[:, None], 0.0)
-    max_creep = [round(float(c), 6) for c in creep.max(axis=0)] if len(s.t) else [0.0] * 6
+    max_creep = [round(float(c), 6) for c in creep.max(axis=0)] if len(s.t) else [0.0] * N_WHEELSETS
     mode_fill = (s.no_cmd == 0) & (s.nc_cmd == 0)
     leaving_fill = mode_fill[:-1] & ~mode_fill[1:]
     valve_cycles = [int(n) for n in leaving_fill.sum(axis=0)]
@@ -58,3 +59,39 @@ def compute_metrics(s: Series, ideal_stopping_distance_m: float) -> dict[str, An
         "min_aux_reservoir_bar": round(float(s.p_aux.min()), 4) if len(s.t) else None,
         "max_cylinder_bar": [round(float(p), 4) for p in s.p_cyl.max(axis=0)],
     }
+
+
+SUMMARY_KEYS = (
+    ("stopping_distance_m", "stopping distance [m]"),
+    ("ideal_stopping_distance_m", "ideal stopping distance [m]"),
+    ("adhesion_utilisation", "adhesion utilisation [-]"),
+    ("stopping_time_s", "stopping time [s]"),
+    ("locked_time_s", "locked time [s]"),
+    ("first_lock_s", "first lock [s]"),
+    ("valve_cycles", "valve cycles per bogie"),
+    ("air_consumed_nl", "air consumed [NL]"),
+    ("min_aux_reservoir_bar", "min aux reservoir [bar g]"),
+)
+"""(metrics key, row label with its unit) of the summary table, in table order."""
+
+
+def format_table(results: dict[str, dict[str, Any]]) -> str:
+    """The summary table of one or more runs' metrics, one column per run name.
+
+    A figure a run lacks (or holds as None) shows as `-`; per-bogie lists as
+    comma-separated values."""
+    names = list(results)
+    width = max(len(label) for _, label in SUMMARY_KEYS)
+    lines = [" " * width + "".join(f"{n:>18}" for n in names)]
+    for key, label in SUMMARY_KEYS:
+        cells = []
+        for n in names:
+            v = results[n].get(key)
+            text = (
+                "-"
+                if v is None
+                else (",".join(str(x) for x in v) if isinstance(v, list) else str(v))
+            )
+            cells.append(f"{text:>18}")
+        lines.append(f"{label:<{width}}" + "".join(cells))
+    return "\n".join(lines)

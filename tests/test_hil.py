@@ -1,7 +1,7 @@
 """HIL over a real SocketCAN vcan0: firmware and plant as separate processes.
 
 Uses the host's vcan0 when it has one; otherwise boots the User-Mode Linux guest
-(hil/uml.py), which has a real vcan0. When neither can be had these tests FAIL:
+(hil/uml/), which has a real vcan0. When neither can be had these tests FAIL:
 a HIL check that did not run is not a pass.
 """
 
@@ -17,8 +17,7 @@ import can
 import pytest
 
 from can_dbc import Codec
-from hil.cli.sim import simulate
-from hil.offline import run
+from hil.offline import run, simulate
 from hil.paper_controller import PaperController
 from hil.trace import read_trace
 from hil.vcan import host_has_vcan

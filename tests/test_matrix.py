@@ -14,7 +14,6 @@ from typing import Any
 import pytest
 
 from hil.cli import main as wsp_main
-from hil.cli.sim import simulate
 from hil.matrix.build import build_case
 from hil.matrix.controllers import parse_controllers
 from hil.matrix.executors import DaskExecutor, PoolExecutor, local_cluster
@@ -22,6 +21,7 @@ from hil.matrix.programme import ProgrammeResult, run_programme
 from hil.matrix.progress import Progress
 from hil.matrix.results import COLUMNS, read_results
 from hil.matrix.spec import SampleSpec, load_matrix
+from hil.offline import simulate
 
 CONTROLLERS = "off,paper,ideal"
 SPEC = load_matrix("smoke")

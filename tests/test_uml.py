@@ -2,7 +2,7 @@
 
 These tests boot the guest (about 1-2 s each) and must fail, not skip, when no
 vcan0 can be had: the hardware-in-the-loop suite depends on it.  The first run
-fetches the kernel into the cache (see ``hil.uml.cache_dir``).
+fetches the kernel into the cache (see ``hil.uml.cache.cache_dir``).
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import textwrap
 import time
 from pathlib import Path
@@ -111,7 +112,7 @@ def _leftovers(res: uml.GuestResult) -> list[str]:
 
 def _assert_clean(res: uml.GuestResult) -> None:
     assert _leftovers(res) == []
-    assert not list(Path(os.environ.get("TMPDIR", "/tmp")).glob(f"{res.umid}-*"))
+    assert not list(Path(tempfile.gettempdir()).glob(f"{res.umid}-*"))
 
 
 def test_frames_cross_vcan0_between_two_processes(tmp_path: Path) -> None:
@@ -171,8 +172,8 @@ def test_guest_dying_early_is_reported_and_cleaned(tmp_path: Path, capsys) -> No
 
 _OWNER = """
 import sys, uuid
+uuid.uuid4 = lambda: uuid.UUID(sys.argv[1])  # a umid the test knows beforehand
 from hil import uml
-uml.uuid.uuid4 = lambda: uuid.UUID(sys.argv[1])  # a umid the test knows beforehand
 uml.run_guest(["sleep", "60"], cwd=sys.argv[2], timeout_s=120)
 """
 
@@ -205,7 +206,7 @@ def test_guest_dies_with_the_process_that_booted_it(tmp_path: Path, sig: int) ->
     while time.monotonic() < deadline and _leftovers(res):
         time.sleep(0.2)
     left = _leftovers(res)
-    for d in Path(os.environ.get("TMPDIR", "/tmp")).glob(f"{umid_prefix}-*"):
+    for d in Path(tempfile.gettempdir()).glob(f"{umid_prefix}-*"):
         if sig == signal.SIGTERM:
             left.append(f"work directory {d} left behind")
         shutil.rmtree(d, ignore_errors=True)  # after SIGKILL nobody could remove it
