@@ -30,12 +30,9 @@ def _groups(rows: Sequence[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
 
 
 def utilisation_grid(
-    rows: Sequence[dict[str, Any]],
-) -> tuple[list[str], list[float], np.ndarray]:
-    """Adhesion values, speeds, and the median utilisation per (adhesion, speed), NaN
-    where no run stopped."""
-    adhesions = sorted({r["adhesion"] for r in rows})
-    speeds = sorted({float(r["speed_kmh"]) for r in rows})
+    rows: Sequence[dict[str, Any]], adhesions: list[str], speeds: list[float]
+) -> np.ndarray:
+    """The median utilisation per (adhesion, speed), NaN where no run stopped."""
     grid = np.full((len(adhesions), len(speeds)), np.nan)
     for i, a in enumerate(adhesions):
         for j, v in enumerate(speeds):
@@ -48,16 +45,22 @@ def utilisation_grid(
             ]
             if u:
                 grid[i, j] = statistics.median(u)
-    return adhesions, speeds, grid
+    return grid
 
 
 def fig_utilisation(rows: Sequence[dict[str, Any]], path: Path) -> Path:
-    groups = _groups(rows)
-    n = len(groups)
-    fig, axes = plt.subplots(1, n, figsize=(4.2 * n + 1.5, 0.35 * 12 + 2), squeeze=False)
+    """The ideal reference is 1 everywhere by definition: not drawn."""
+    groups = {k: g for k, g in _groups(rows).items() if g[0]["controller"] != "ideal"}
+    adhesions = sorted({r["adhesion"] for r in rows})
+    speeds = sorted({float(r["speed_kmh"]) for r in rows})
+    n = max(1, len(groups))
+    height = 0.3 * len(adhesions) + 2.0
+    fig, axes = plt.subplots(
+        1, n, figsize=(1.0 * len(speeds) * n + 3.5, height), squeeze=False, sharey=True
+    )
     image = None
-    for ax, (label, g) in zip(axes[0], groups.items(), strict=True):
-        adhesions, speeds, grid = utilisation_grid(g)
+    for ax, (label, g) in zip(axes[0], groups.items(), strict=False):
+        grid = utilisation_grid(g, adhesions, speeds)
         image = ax.imshow(grid, vmin=0.0, vmax=1.0, cmap="viridis", aspect="auto")
         ax.set_xticks(range(len(speeds)), [f"{s:g}" for s in speeds])
         ax.set_yticks(range(len(adhesions)), adhesions, fontsize=7)
