@@ -11,7 +11,13 @@ has imported the runner), then the matrix's runs are executed `--repeats` times
 the repeats, and the scaling is the 2-worker figure over the 1-worker one. The Dask
 cluster listens on loopback only. Wall-clock: another load on the machine lowers the
 figures and the scaling (with other processes on both cores, 2 workers cannot get
-2 cores): each repeat prints the 1-minute load average beside its time.
+2 cores): each repeat prints the 1-minute load average beside its time, and the CPU
+time all processes of the executor used (psutil), which load does not change. CPU
+seconds per run that stay the same from 1 to 2 workers mean no cost of parallelism;
+the "CPU-bound scaling" is what two free cores would then give.
+
+`--cpu-sample N`: instead, CPU seconds per run over N sampled cases run one after
+another in this process, and the whole matrix's CPU time projected from them.
 """
 
 from __future__ import annotations
@@ -24,8 +30,11 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import psutil  # noqa: E402  (a dependency of distributed)
 
 from hil.matrix.controllers import parse_controllers  # noqa: E402
 from hil.matrix.executors import DaskExecutor, Executor, PoolExecutor, local_cluster  # noqa: E402
@@ -40,7 +49,27 @@ def _warm(_: object) -> int:
     return 0
 
 
-def measure(make: Callable[[], Executor], workers: int, args: argparse.Namespace) -> float:
+class Figures(NamedTuple):
+    runs_per_s: float  # wall clock
+    cpu_s_per_run: float  # every process of the executor and this one, user + system
+    cores: float  # CPU seconds per wall second the machine gave the executor
+
+
+def _cpu_s() -> float:
+    """CPU time so far of this process and every process below it (pool workers under
+    the fork server, Dask nannies and workers; the local scheduler is a thread here)."""
+    me = psutil.Process()
+    total = 0.0
+    for p in [me, *me.children(recursive=True)]:
+        try:
+            t = p.cpu_times()
+        except psutil.NoSuchProcess:
+            continue
+        total += t.user + t.system
+    return total
+
+
+def measure(make: Callable[[], Executor], workers: int, args: argparse.Namespace) -> Figures:
     spec = load_matrix(args.matrix)
     cases = spec.cases(SampleSpec(args.sample, 0) if args.sample else None)
     todo = pending_runs(cases, parse_controllers(args.controllers), ())
@@ -49,21 +78,24 @@ def measure(make: Callable[[], Executor], workers: int, args: argparse.Namespace
     try:
         for f in [ex.submit(_warm, None) for _ in range(2 * workers)]:
             f.result()
-        rates = []
+        rates, cpus, cores = [], [], []
         for _ in range(args.repeats):
-            t0 = time.perf_counter()
+            c0, t0 = _cpu_s(), time.perf_counter()
             done = execute(ex, cases, todo, spec.name, lambda rec: None)
-            wall = time.perf_counter() - t0
+            wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
             assert done == n_runs
             rates.append(n_runs / wall)
+            cpus.append(cpu / n_runs)
+            cores.append(cpu / wall)
             load = os.getloadavg()[0]
             print(
-                f"  {ex.description}: {n_runs} runs in {wall:.1f} s (load average {load:.1f})",
+                f"  {ex.description}: {n_runs} runs in {wall:.1f} s, {cpu:.1f} CPU s "
+                f"({cpu / wall:.2f} cores; load average {load:.1f})",
                 flush=True,
             )
     finally:
         ex.close()
-    return statistics.median(rates)
+    return Figures(statistics.median(rates), statistics.median(cpus), statistics.median(cores))
 
 
 def cpu_estimate(args: argparse.Namespace) -> None:
@@ -114,16 +146,31 @@ def main() -> int:
     if args.cpu_sample:
         cpu_estimate(args)
         return 0
-    results: dict[str, dict[int, float]] = {"process pool": {}, "Dask (local)": {}}
+    results: dict[str, dict[int, Figures]] = {"process pool": {}, "Dask (local)": {}}
     for n in (1, 2):
         results["process pool"][n] = measure(functools.partial(PoolExecutor, n), n, args)
     for n in (1, 2):
         with local_cluster(n) as address:
             results["Dask (local)"][n] = measure(functools.partial(DaskExecutor, address), n, args)
     print(f"\nmatrix {args.matrix}, controllers {args.controllers}, median of {args.repeats}")
-    print(f"{'executor':<14}{'1 worker':>14}{'2 workers':>14}{'scaling':>10}")
+    print(
+        f"{'executor':<14}{'1 worker':>14}{'2 workers':>14}{'scaling':>9}"
+        f"{'CPU s/run 1, 2':>17}{'cores got 1, 2':>16}{'CPU-bound scaling':>19}"
+    )
     for name, r in results.items():
-        print(f"{name:<14}{r[1]:>10.2f} r/s{r[2]:>10.2f} r/s{r[2] / r[1]:>9.2f}x")
+        one, two = r[1], r[2]
+        print(
+            f"{name:<14}{one.runs_per_s:>10.2f} r/s{two.runs_per_s:>10.2f} r/s"
+            f"{two.runs_per_s / one.runs_per_s:>8.2f}x"
+            f"{one.cpu_s_per_run:>10.3f}, {two.cpu_s_per_run:.3f}"
+            f"{one.cores:>10.2f}, {two.cores:.2f}"
+            f"{2.0 * one.cpu_s_per_run / two.cpu_s_per_run:>18.2f}x"
+        )
+    print(
+        "scaling: 2-worker runs/s over 1-worker runs/s on this machine as loaded; CPU-bound\n"
+        "scaling: 2 x (CPU s per run with 1 worker) / (with 2), what 2 free cores would give\n"
+        "(less the wait for the last run)"
+    )
     return 0
 
 
