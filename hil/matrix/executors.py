@@ -77,20 +77,14 @@ class DaskExecutor:
             self._client = Client(address, set_as_default=False, timeout=10)
         except (OSError, TimeoutError) as exc:
             raise ValueError(f"--dask {address}: cannot reach the scheduler: {exc}") from None
-        self._futures: list[Any] = []
         n = len(self._client.scheduler_info().get("workers", {}))
         self.description = f"Dask scheduler {address}, {n} worker(s)"
 
     def submit(self, fn: Callable[[Any], Any], task: Any) -> Future:
-        fut = self._client.submit(fn, task, pure=False)
-        self._futures.append(fut)
-        return fut  # type: ignore[no-any-return]
+        return self._client.submit(fn, task, pure=False)  # type: ignore[no-any-return]
 
     def close(self) -> None:
-        pending = [f for f in self._futures if not f.done()]
-        if pending:
-            self._client.cancel(pending)
-        self._futures.clear()
+        """Closing the client releases every task it still wanted."""
         self._client.close()
 
 

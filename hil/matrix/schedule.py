@@ -52,14 +52,16 @@ def execute(
     matrix_name: str,
     on_record: Callable[[RunRecord], None],
 ) -> int:
-    """Run everything in `todo`; return the number of records reported."""
+    """Run everything in `todo`; return the number of records reported. A finished
+    future is dropped at once (a Dask cluster keeps a result while its future lives);
+    on an exception or interruption the ones still pending are cancelled."""
     by_id = {c.id: c for c in cases}
     finished: queue.Queue[Future] = queue.Queue()
-    futures: list[Future] = []
+    pending: set[Future] = set()
 
     def submit(fn: Callable[[Any], Any], task: Any) -> None:
         fut = executor.submit(fn, task)
-        futures.append(fut)
+        pending.add(fut)
         fut.add_done_callback(finished.put)
 
     outstanding = 0
@@ -74,6 +76,7 @@ def execute(
             except queue.Empty:
                 continue
             outstanding -= 1
+            pending.discard(fut)
             result = fut.result()
             if isinstance(result, IdealOutcome):
                 for ctl in todo[result.case_id]:
@@ -88,6 +91,6 @@ def execute(
                 on_record(result)
                 reported += 1
     finally:
-        for fut in futures:
+        for fut in pending:
             fut.cancel()
     return reported
