@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from hil.matrix.cases import Case
 from hil.matrix.controllers import parse_controllers
 from hil.matrix.errors import MatrixError
-from hil.matrix.executors import make_executor
+from hil.matrix.executors import Executor, make_executor
 from hil.matrix.programme import ProgrammeResult, run_programme
 from hil.matrix.spec import MatrixSpec, SampleSpec, load_matrix
 from hil.matrix.summary import format_markdown
@@ -54,7 +55,8 @@ def select_cases(args: argparse.Namespace) -> tuple[MatrixSpec, list[Case], dict
     return spec, cases, identity
 
 
-def executor_factory(args: argparse.Namespace) -> Any:
+def executor_factory(args: argparse.Namespace) -> Callable[[], Executor]:
+    """The executor the options ask for, started only when there is something to run."""
     if args.workers is not None and args.workers < 1:
         raise MatrixError(f"--workers must be >= 1, got {args.workers}")
     return lambda: make_executor(args.workers, args.dask)
