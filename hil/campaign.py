@@ -1,19 +1,20 @@
 """The fault campaign behind `wsp faults`: every single fault of the matrix, one HIL run
 each (`wsp hil --fault`), judged against the safety criteria, as Markdown + JSON.
 
-For each run: when the fault started (plant time), how many ticks until something
-noticed it (the controller's fault bits, or the valve drivers' fallback when the
-controller is silenced or dead, or the adapter's frame checks), whether the safe state
-was reached, the stopping distance against the WSP `off` and the fault-free `paper`
-runs of the same scenario (in-process `wsp sim`, which lockstep HIL reproduces
-exactly), the longest uninterrupted time any valve pair spent out of fill (applied
-valves, from the plant's truth frames), and whether the processes stayed up.
+For each run, from what the run recorded: the fault's onset and the first reaction to
+it, both read from the two recorded buses (`hil.fault_evidence`), whether the safe
+state was reached, the stopping distance against the WSP `off` and the fault-free
+`paper` runs of the same scenario (in-process `wsp sim`, which lockstep HIL
+reproduces exactly), the longest uninterrupted time any valve pair spent out of fill
+(applied valves, from the plant's truth frames), and whether the processes stayed up.
 
-Criteria (a run passes when all hold):
-- stopping distance <= 1.05 x the distance with the WSP off;
-- no valve pair out of fill for longer than the safety timer (5 s, +0.1 s sampling);
-- detected within 2 ticks where the fault is visible on the bus;
-- firmware (or its restart), plant and gateway ended cleanly.
+Criteria (a run passes when all hold; ``CRITERIA`` says what each rests on):
+- distance: stopping distance <= 1.05 x the distance with the WSP off;
+- safety_timer: no valve pair out of fill longer than the safety timer (+0.1 s sampling);
+- detection: a reaction within 2 ticks of the onset, where the fault is visible on the
+  bus (a delay in lockstep and a wrong wheel radius are not: the table says so);
+- processes: firmware (or its restart), plant and gateway ended with status 0;
+- safe_state: the wagon stopped with every valve pair in fill.
 """
 
 from __future__ import annotations
@@ -28,11 +29,13 @@ from typing import Any
 
 import numpy as np
 
+from can_dbc import Codec
+from can_dbc.topology import SYNC_PERIOD_S
 from firmware.calibration import load_calibration
-from firmware.faults import NOT_READY, describe
-from hil.faults import parse_spec
+from hil import fault_evidence as fe
+from hil.faults import Fault, parse_spec
 
-TICK_S = 0.1
+TICK_S = SYNC_PERIOD_S
 DEGRADED_SCENARIOS = (
     "paper-degraded-loaded",
     "degraded-empty",
@@ -68,9 +71,6 @@ REDUCED_FAULTS = (
 )
 DISTANCE_LIMIT = 1.05
 DETECT_LIMIT_TICKS = 2
-NOT_VISIBLE = ("delay", "radius")  # plausible on the bus: nothing to detect there
-ADAPTER_DETECTED = ("dup", "flood")  # rejected frame by frame by the adapter's checks
-PLANT_DETECTED = ("kill",)  # the board is not running: the valve drivers act
 
 
 def slug(spec: str) -> str:
@@ -98,7 +98,9 @@ def baselines(scenario: str) -> Baseline:
 
 
 def longest_out_of_fill_s(no: np.ndarray, nc: np.ndarray, t: np.ndarray) -> list[float]:
-    """Longest uninterrupted time each bogie's applied valves were out of fill."""
+    """Longest uninterrupted time each bogie's applied valves were out of fill [s]:
+    the longest run of consecutive samples with NO or NC energised, times the sample
+    period (``no``/``nc``: (samples, bogies), ``t``: sample times [s])."""
     if len(t) < 2:
         return [0.0] * no.shape[1]
     dt = float(np.median(np.diff(t)))
@@ -112,118 +114,169 @@ def longest_out_of_fill_s(no: np.ndarray, nc: np.ndarray, t: np.ndarray) -> list
     return out
 
 
-def _fw_logs(run_dir: Path) -> list[dict[str, Any]]:
-    logs = []
-    for p in sorted(run_dir.glob("firmware_stats*.json")):
-        try:
-            logs.append(json.loads(p.read_text()))
-        except (OSError, ValueError):
-            pass
-    return logs
+@dataclass(frozen=True, slots=True)
+class Detection:
+    """When a fault began and what first reacted, as the recorded buses show it."""
+
+    visible: bool  # whether the criterion applies (the fault can be seen on the bus)
+    onset_tick: int | None
+    onset_by: str  # the evidence for the onset
+    ticks: int | None  # reaction tick - onset tick (None: no reaction seen)
+    by: str  # the evidence for the reaction
+    note: str = ""  # why a fault is invisible, or what is missing
+
+    @property
+    def ok(self) -> bool:
+        return (not self.visible) or (self.ticks is not None and self.ticks <= DETECT_LIMIT_TICKS)
 
 
-def _first_fault_tick(logs: list[dict[str, Any]], from_tick: int) -> tuple[int, int] | None:
-    for st in logs:
-        for tick, faults in st.get("fault_log", []):
-            if tick >= from_tick and faults & ~NOT_READY:
-                return int(tick), int(faults)
-    return None
+INVISIBLE_WHY = {
+    "delay": "invisible to the controller: in lockstep the plant waits for every command, "
+    "a delay only costs wall time",
+    "radius": "invisible to the controller: a wrong wheel diameter reads as a plausible speed",
+}
+DIRECTION_PLANT_WHY = (
+    "invisible to the controller: only frames towards the plant are changed; "
+    "the valve drivers hold the last command for 2 ticks, then fall back"
+)
+
+
+def _earliest(*events: fe.Event | None) -> fe.Event | None:
+    seen = [e for e in events if e is not None]
+    return min(seen, key=lambda e: e.tick) if seen else None
+
+
+def detect(fault: Fault, run_dir: Path) -> Detection:
+    """Detection of one fault from the run's two recorded buses (hil.fault_evidence)."""
+    from hil.trace import read_trace
+
+    routes = fe.Routes.from_dbc(Codec())
+    plant_bus = fe.read_bus(run_dir / "trace.log", routes)
+    fw_bus = fe.read_bus(run_dir / "trace_fw.log", routes)
+    kind = fault.kind
+    if not plant_bus or not fw_bus:
+        missing = "trace.log" if not plant_bus else "trace_fw.log"
+        return Detection(kind not in INVISIBLE_WHY, None, "", None, "", f"no {missing} recorded")
+    onset: fe.Event | None = None
+    if kind == "kill":
+        onset = fe.kill_onset(fw_bus, routes, fault.get("at"))
+    elif kind in ("stuck", "dead"):
+        assert fault.wheel is not None
+        onset = fe.encoder_freeze(fw_bus, routes, fault.wheel, whole_latch=kind == "stuck")
+    elif kind == "radius":
+        at = fault.params.get("at", 0.0)
+        onset = fe.Event(math.ceil(at / TICK_S - 1e-9), math.nan, "the plant's fault time")
+    else:
+        delay_s = fault.get("ms") / 2000.0 if kind == "delay" else None
+        inj = fe.gateway_injections(plant_bus, fw_bus, routes, delay_s)
+        first = inj["plant"] if fault.direction == "plant" else inj["fw"]
+        if first is not None:
+            onset = fe.Event(first.tick, first.ts, "gateway: first frame " + first.describe())
+    visible = kind not in INVISIBLE_WHY and not (kind != "kill" and fault.direction == "plant")
+    note = INVISIBLE_WHY.get(kind, DIRECTION_PLANT_WHY if not visible else "")
+    if onset is None:
+        return Detection(visible, None, "", None, "", note or "the fault is not seen on the bus")
+    if kind == "kill":
+        truth = read_trace(run_dir / "trace.log")
+        reaction = None
+        if truth.has_truth:
+            s = truth.series()
+            until = fe.first_command_after(plant_bus, routes, onset.tick - 1)
+            reaction = fe.fallback_reaction(s.t, s.no_cmd, s.nc_cmd, onset.tick, until)
+    else:
+        reaction = _earliest(
+            fe.status_reaction(fw_bus, routes, onset.tick),
+            fe.rejection_reaction(fw_bus, onset.ts) if not math.isnan(onset.ts) else None,
+        )
+    if reaction is None:
+        return Detection(visible, onset.tick, onset.what, None, "", note or "no reaction seen")
+    return Detection(
+        visible, onset.tick, onset.what, reaction.tick - onset.tick, reaction.what, note
+    )
+
+
+def _json(path: Path) -> dict[str, Any]:
+    try:
+        return dict(json.loads(path.read_text()))
+    except (OSError, ValueError):
+        return {}
+
+
+CRITERIA = {
+    "distance": "stopping distance <= {limit:.2f} x the WSP off run of the same scenario "
+    "(PlantTruthStop on the plant's bus; off: in-process `wsp sim`, which lockstep HIL "
+    "reproduces exactly)",
+    "safety_timer": "no valve pair out of fill longer than the safety timer "
+    "({timer} s + 0.1 s sampling), from the applied valves in the plant's truth frames",
+    "detection": "reacted within {ticks} ticks of the onset where the fault is visible: onset "
+    "and reaction read from trace.log and trace_fw.log (hil.fault_evidence)",
+    "processes": "firmware (its restart after a kill), plant and gateway exited with status 0",
+    "safe_state": "the wagon stopped (PlantTruthStop) with every valve pair in fill at the end",
+}
 
 
 def judge(spec: str, run_dir: Path, metrics: dict[str, Any], base: Baseline) -> dict[str, Any]:
-    """The campaign's row for one run."""
+    """The campaign's row for one run: the evidence and each criterion's verdict."""
     from hil.trace import read_trace
 
     fault = parse_spec(spec).faults[0]
-    kind = fault.kind
     safety_s = load_calibration().safety_timer_s
-    gw: dict[str, Any] = {}
-    if (run_dir / "gateway_stats.json").exists():
-        gw = json.loads((run_dir / "gateway_stats.json").read_text())
-    plant: dict[str, Any] = {}
-    if (run_dir / "plant_stats.json").exists():
-        plant = json.loads((run_dir / "plant_stats.json").read_text())
-    logs = _fw_logs(run_dir)
-    onset = fault.onset_s
-    if kind == "kill":
-        ev = [e for e in metrics.get("fault_events", []) if e["event"] == "kill"]
-        onset = ev[0]["plant_time_s"] if ev else onset
-    elif onset is None or kind in ("loss", "dup", "crc", "flood"):
-        onset = gw.get("onsets_s", {}).get(fault.text, onset if onset is not None else 0.0)
-    if onset is None:
-        onset = 0.0
-    onset_tick = int(math.floor(onset / TICK_S + 1e-9))
-    detected_by = ""
-    detect_ticks: float | None = None
-    codes: list[str] = []
-    if kind in PLANT_DETECTED:
-        # Counted from the last valid command the plant got: the kill is seen by the
-        # recorder a few ticks late in lockstep, so its own time stamp is no reference.
-        times = plant.get("fallback_times_s", [])
-        after = plant.get("fallback_after_s", [])
-        fb = [(t, a) for t, a in zip(times, after, strict=False) if t >= onset - 1e-9]
-        if fb:
-            detect_ticks = round(fb[0][1] / TICK_S, 1)
-            detected_by = "valve drivers (fallback, from the last command)"
-    elif kind in ADAPTER_DETECTED:
-        rejected: dict[str, int] = {}
-        for st in logs:
-            for k, v in st.get("rejected", {}).items():
-                rejected[k] = rejected.get(k, 0) + v
-        rejected_plant = plant.get("rejected", {})
-        if rejected or rejected_plant:
-            detect_ticks = 0
-            detected_by = "frame checks on arrival"
-            codes = sorted(set(rejected) | set(rejected_plant))
-    else:
-        hit = _first_fault_tick(logs, onset_tick)
-        if hit is not None:
-            detect_ticks = hit[0] - onset_tick
-            codes = describe(hit[1] & ~NOT_READY)
-            detected_by = "controller fault bits"
-    visible = kind not in NOT_VISIBLE
-    # Valves, from the plant's truth frames (applied, after latency and fallback).
+    det = detect(fault, run_dir)
     out_of_fill = [0.0, 0.0, 0.0]
     end_in_fill = False
     trace_path = run_dir / "trace.log"
-    if trace_path.exists():
+    if trace_path.is_file() and trace_path.stat().st_size:
         tr = read_trace(trace_path)
         if tr.has_truth:
             s = tr.series()
             out_of_fill = longest_out_of_fill_s(s.no_cmd, s.nc_cmd, s.t)
             end_in_fill = bool(not s.no_cmd[-1].any() and not s.nc_cmd[-1].any())
-    within_timer = max(out_of_fill) <= safety_s + 0.1 + 1e-9
     dist = metrics.get("stopping_distance_m")
-    vs_off = None if dist is None else round(dist / base.off_m - 1.0, 4)
-    vs_paper = None if dist is None else round(dist / base.paper_m - 1.0, 4)
+    if dist is not None and not math.isfinite(dist):
+        dist = None
     stayed_up = (
         metrics.get("firmware_exit") == 0
         and metrics.get("plant_exit") == 0
         and metrics.get("gateway_exit") == 0
     )
-    if kind == "kill" and "restart" in fault.params:
+    if fault.kind == "kill" and "restart" in fault.params:
         stayed_up = stayed_up and len(metrics.get("firmware_exits", [])) >= 2
-    safe = bool(within_timer and end_in_fill and metrics.get("stopped") is True)
-    detect_ok = (not visible) or (detect_ticks is not None and detect_ticks <= DETECT_LIMIT_TICKS)
-    dist_ok = dist is not None and dist <= DISTANCE_LIMIT * base.off_m
+    criteria = {
+        "distance": dist is not None and dist <= DISTANCE_LIMIT * base.off_m,
+        "safety_timer": max(out_of_fill) <= safety_s + 0.1 + 1e-9,
+        "detection": det.ok,
+        "processes": bool(stayed_up),
+        "safe_state": bool(end_in_fill and metrics.get("stopped") is True),
+    }
+    rejected: dict[str, int] = {}
+    for p in sorted(run_dir.glob("firmware_stats*.json")):
+        for k, v in _json(p).get("rejected", {}).items():
+            rejected[k] = rejected.get(k, 0) + int(v)
     return {
         "scenario": metrics.get("scenario"),
         "fault": spec,
-        "onset_s": round(onset, 3),
-        "visible_on_bus": visible,
-        "detection_ticks": detect_ticks,
-        "detected_by": detected_by,
-        "fault_codes": codes,
-        "safe_state_reached": safe,
+        "onset_tick": det.onset_tick,
+        "onset_s": None if det.onset_tick is None else round(det.onset_tick * TICK_S, 3),
+        "onset_by": det.onset_by,
+        "visible_on_bus": det.visible,
+        "detection_ticks": det.ticks,
+        "detected_by": det.by,
+        "detection_note": det.note,
+        "gateway_onsets_s": _json(run_dir / "gateway_stats.json").get("onsets_s", {}),
+        "firmware_rejected": rejected,
+        "safe_state_reached": criteria["safe_state"],
         "stopping_distance_m": dist,
         "off_distance_m": round(base.off_m, 3),
         "paper_distance_m": round(base.paper_m, 3),
-        "vs_off": vs_off,
-        "vs_paper": vs_paper,
+        "vs_off": None if dist is None else round(dist / base.off_m - 1.0, 4),
+        "vs_paper": None if dist is None else round(dist / base.paper_m - 1.0, 4),
         "longest_out_of_fill_s": out_of_fill,
-        "controller_stayed_up": bool(stayed_up),
+        "controller_stayed_up": criteria["processes"],
         "wall_time_s": metrics.get("wall_time_s"),
-        "passed": bool(safe and detect_ok and dist_ok and stayed_up),
+        "error": metrics.get("error"),
+        "criteria": criteria,
+        "failed": [k for k, ok in criteria.items() if not ok],
+        "passed": all(criteria.values()),
         "run_dir": str(run_dir),
     }
 
@@ -303,31 +356,49 @@ def _pct(x: Any) -> str:
     return "-" if x is None else f"{x:+.1%}"
 
 
+def _detection_cell(r: dict[str, Any]) -> str:
+    ticks = r["detection_ticks"]
+    if not r["visible_on_bus"]:
+        seen = "" if ticks is None else f"; reacted after {ticks} ({r['detected_by']})"
+        return f"{r['detection_note']}{seen}"
+    if ticks is None:
+        return f"NOT DETECTED ({r['detection_note'] or 'no reaction seen'})"
+    return f"{ticks} ({r['detected_by']})"
+
+
 def markdown(rows: list[dict[str, Any]], summary: dict[str, Any]) -> str:
+    timer = summary["safety_timer_s"]
     lines = [
         "# WSP fault campaign",
         "",
-        f"{summary['passed']} of {summary['runs']} runs pass. Criteria: stopping distance "
-        f"<= {DISTANCE_LIMIT:.2f} x WSP off; no valve pair out of fill longer than the "
-        f"safety timer ({summary['safety_timer_s']} s); detected within "
-        f"{DETECT_LIMIT_TICKS} ticks where visible on the bus; no process crashed.",
+        f"{summary['passed']} of {summary['runs']} runs pass. A run passes when every "
+        "criterion holds; each rests on this evidence:",
         "",
-        "| scenario | fault | detection [ticks] | by | safe state | distance [m] "
-        "| vs off | vs paper | longest out of fill [s] | stayed up | pass |",
+        *(
+            f"- **{name}**: "
+            + text.format(limit=DISTANCE_LIMIT, timer=timer, ticks=DETECT_LIMIT_TICKS)
+            for name, text in CRITERIA.items()
+        ),
+        "",
+        "Onset: the first frame the gateway changed (trace.log against trace_fw.log), the "
+        "first frozen reading of a plant encoder fault, the first Sync a killed firmware "
+        "did not answer. Reaction: a new fault bit in WspStatus, the board's frame checks "
+        "rejecting a frame, or (kill) the valve drivers in fill in the truth frames. "
+        "Ticks of 100 ms; a frame counts in the tick of the latest Sync before it.",
+        "",
+        "| scenario | fault | onset [tick] | detection [ticks] (reaction) | safe state "
+        "| distance [m] | vs off | vs paper | longest out of fill [s] | stayed up | pass |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        det = (
-            _fmt(r["detection_ticks"])
-            if r["visible_on_bus"]
-            else (f"not visible ({_fmt(r['detection_ticks'])})")
-        )
+        onset = "-" if r["onset_tick"] is None else f"{r['onset_tick']} ({r['onset_by']})"
+        verdict = "yes" if r["passed"] else "NO: " + ", ".join(r["failed"])
         lines.append(
-            f"| {r['scenario']} | `{r['fault']}` | {det} | {r['detected_by'] or '-'} "
+            f"| {r['scenario']} | `{r['fault']}` | {onset} | {_detection_cell(r)} "
             f"| {_fmt(r['safe_state_reached'])} | {_fmt(r['stopping_distance_m'])} "
             f"| {_pct(r['vs_off'])} | {_pct(r['vs_paper'])} "
             f"| {','.join(str(x) for x in r['longest_out_of_fill_s'])} "
-            f"| {_fmt(r['controller_stayed_up'])} | {_fmt(r['passed'])} |"
+            f"| {_fmt(r['controller_stayed_up'])} | {verdict} |"
         )
     lines.append("")
     return "\n".join(lines)
