@@ -319,7 +319,8 @@ def fallback_reaction(
     fill (applied NO and NC de-energised) up to ``until_tick`` (a command again) or the
     end. ``t`` plant time [s], ``no``/``nc`` (rows, bogies) applied solenoids."""
     ticks = np.rint(t / SYNC_PERIOD_S).astype(int)
-    in_fill: np.ndarray = ~(no.astype(bool).any(axis=1) | nc.astype(bool).any(axis=1))
+    energised = np.asarray(no, dtype=bool) | np.asarray(nc, dtype=bool)
+    in_fill = [not x for x in energised.any(axis=1)]
     start: int | None = None
     for r in range(len(t)):
         if ticks[r] < onset_tick:
@@ -334,7 +335,7 @@ def fallback_reaction(
     if start is None:
         return None
     first = int(np.searchsorted(ticks, onset_tick))
-    already = start == first and start > 0 and bool(in_fill[start - 1])
+    already = start == first and start > 0 and in_fill[start - 1]
     what = "valves in fill (already at the onset)" if already else "valve drivers fall back to fill"
     return Event(int(ticks[start]), float("nan"), what)
 

@@ -262,8 +262,10 @@ def test_reduced_campaign_in_one_guest(tmp_path: Path) -> None:
         assert max(r["longest_out_of_fill_s"]) <= summary["safety_timer_s"] + 0.1, ctx
         assert r["controller_stayed_up"] and r["safe_state_reached"], ctx
         if r["visible_on_bus"]:
-            assert r["detection_ticks"] is not None and r["detection_ticks"] <= 2, ctx
-        assert r["passed"], ctx
+            # measured on the recorded buses: an onset found there, a reaction after it
+            assert r["onset_tick"] is not None and r["onset_by"], ctx
+            assert r["detection_ticks"] is not None and 0 <= r["detection_ticks"] <= 2, ctx
+        assert r["failed"] == [] and r["passed"], ctx
     assert rc == 0, log[-2000:]
     # The real-process flood: frames reached the firmware and were all rejected.
     flood = next(r for r in rows if r["fault"].startswith("flood"))
