@@ -334,8 +334,8 @@ def test_wsp_faults_exits_non_zero_when_a_row_fails(
 
     def fake_campaign(out: Path, *args: Any, **kwargs: Any) -> list[dict[str, Any]]:
         out.mkdir(parents=True, exist_ok=True)
-        (out / "faults.md").write_text(campaign.markdown(rows, {"passed": 1, "runs": 2,
-                                                                 "safety_timer_s": SAFETY_S}))  # fmt: skip
+        summary = {"passed": 1, "runs": 2, "safety_timer_s": SAFETY_S}
+        (out / "faults.md").write_text(campaign.markdown(rows, summary))
         return rows
 
     monkeypatch.setattr(campaign, "run_campaign", fake_campaign)

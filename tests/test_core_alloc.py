@@ -283,7 +283,7 @@ def _sequence_arithmetic(st: Any, inp: CoreInputs, runs: list[int], j: int) -> i
     tripled = runs * 3
     padded = ZEROS + ZEROS
     a += inp.valid
-    label = "wheel %d" % j
+    label = "wheel %d" % j  # noqa: UP031 - the string building the audit must catch
     copied = list(a) + tuple(runs) + dict() + str(j)
     return b + len(both) + len(tripled) + len(padded) + len(label) + len(copied)
 

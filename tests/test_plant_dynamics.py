@@ -6,6 +6,7 @@ import dataclasses
 import math
 
 import pytest
+from hand_brake import emergency_stop
 
 from plant_sim.params import G_MPS2, N_BOGIES, N_WHEELSETS, load_params
 from plant_sim.plant import BAR, Plant
@@ -50,10 +51,15 @@ def test_plant_from_walking_pace_stops_with_finite_numbers(cond, ideal) -> None:
         assert all(c <= 1.0 + 1e-12 for c in plant.creep)
         v_prev = plant.v
     assert plant.stopped and plant.v == 0.0
-    # Resistance alone (0.0128 m/s^2) would stop it in 10.9 s over 0.75 m; the brake
-    # does it sooner and shorter.
-    assert 0.0 < plant.t_stop < 10.85
-    assert 0.0 < plant.distance_since_brake < 0.76
+    # Resistance alone (0.0128 m/s^2) would stop it in 10.9 s over 0.75 m. The brake,
+    # worked out by hand (tests/hand_brake.py: pipe, distributor, cylinder fill, eq 4,
+    # the wheelsets' inertia when they turn), stops it in about 1.1 s over 0.11 m, well
+    # before adhesion limits anything (peak even on degraded rail, 0.08 x 196 kN, is
+    # three times the 5.5 kN demanded at 1 bar). Within 2 %: the hand integration and
+    # the plant's 10 ms step differ by a step's timing in a stop that short.
+    hand = emergency_stop(load_params("loaded"), 0.5 / 3.6, rotating_wheelsets=not ideal)
+    assert plant.t_stop == pytest.approx(hand.time_s, rel=0.02)
+    assert plant.distance_since_brake == pytest.approx(hand.distance_m, rel=0.03)
 
 
 def test_wheel_at_standstill_with_regularised_creep_is_finite() -> None:
@@ -160,20 +166,35 @@ def _fill_times(wagon: str, regime: str, t_max: float) -> tuple[float, list[floa
     return t35, t95, plant
 
 
+# The command is at 1.0 s. By hand (tests/hand_brake.py): the MBP reaches 3.5 bar at
+# 0.8 s * ln(5 / 3.5) = 0.2853 s after it (the plant sees it at the end of the 10 ms
+# step that crosses it: 1.29 s); the distributor output lags the target by
+# tau = fill_time / ln 20, and the cylinders lag the distributor through the NO valve
+# (ISO 6358, C = 10 dm^3/(s bar), b = 0.3, 16 L or 13 L). Each cylinder's 95 % time
+# from the command, within 6 plant steps (the plant detects on its 10 ms grid and
+# updates the distributor on the step's new MBP).
+
+
 def test_fill_time_regime_p() -> None:
-    # Measured: MBP at 3.5 bar 0.29 s after the command, cylinders at 3.42 bar ~3.9 s later.
     t35, t95, plant = _fill_times("loaded", "P", 12.0)
-    assert 1.0 < t35 < 1.6
-    for t in t95:
-        assert 3.0 <= t - t35 <= 5.0
+    hand = emergency_stop(load_params("loaded"), 160 / 3.6, regime="P", t_max_s=12.0)
+    assert hand.t_full_service_s == pytest.approx(0.8 * math.log(5 / 3.5))
+    assert t35 == pytest.approx(1.0 + hand.t_full_service_s, abs=0.011)
     for b in range(N_BOGIES):
+        assert t95[b] - 1.0 == pytest.approx(hand.t95_s[b], abs=0.06), b
         assert plant.p_cyl_g(b) == pytest.approx(3.6 * BAR, rel=1e-3)
+    # the distributor alone would reach 95 % 4 s after a step; the ramp and the
+    # cylinder fill add 0.16 s
+    assert 4.0 < hand.t95_s[0] < 4.2
 
 
 def test_fill_time_regime_g() -> None:
     t35, t95, _ = _fill_times("loaded", "G", 35.0)
-    for t in t95:
-        assert 18.0 <= t - t35 <= 30.0
+    hand = emergency_stop(load_params("loaded"), 160 / 3.6, regime="G", t_max_s=35.0)
+    assert t35 == pytest.approx(1.0 + hand.t_full_service_s, abs=0.011)
+    for b in range(N_BOGIES):
+        assert t95[b] - 1.0 == pytest.approx(hand.t95_s[b], abs=0.08), b
+    assert 24.0 < hand.t95_s[0] < 24.2
 
 
 def test_empty_wagon_settles_at_the_weighing_valve_limit() -> None:

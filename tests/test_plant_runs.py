@@ -7,6 +7,7 @@ from functools import cache
 from typing import Any
 
 import pytest
+from hand_brake import emergency_stop
 
 from hil.metrics import compute_metrics
 from hil.offline import RunResult, run
@@ -59,7 +60,17 @@ def test_no_wsp_on_dry_rail_is_near_the_limit() -> None:
     assert m["adhesion_utilisation"] > 0.95
     assert max(m["max_creep"]) < 0.05
     # About 1 m/s^2 from 100 km/h (27.8 m/s): 27.8^2 / 2 / 0.98 ~ 394 m plus the fill.
-    assert 380.0 < m["stopping_distance_m"] < 500.0
+    # Worked out by hand (tests/hand_brake.py: the pipe, distributor and cylinder lags,
+    # eq (4) at the rail, the six wheelsets' inertia, 6 x 90 / 0.46^2 = 2552 kg more
+    # to decelerate, resistance): 446.3 m. The wheels do not slide on dry rail, so
+    # the plant must agree within its own convergence in the time step (0.5 %) plus
+    # the hand integration's: 1 %.
+    hand = emergency_stop(load_params("loaded"), 100 / 3.6)
+    assert m["stopping_distance_m"] == pytest.approx(hand.distance_m, rel=0.01)
+    assert m["stopping_time_s"] == pytest.approx(hand.time_s, rel=0.01)
+    # The ideal wheelsets carry no inertia of their own: 2 % shorter.
+    ideal = emergency_stop(load_params("loaded"), 100 / 3.6, rotating_wheelsets=False)
+    assert m["ideal_stopping_distance_m"] == pytest.approx(ideal.distance_m, rel=0.01)
 
 
 @pytest.mark.parametrize("name", list_scenarios())
