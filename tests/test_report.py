@@ -1,16 +1,31 @@
-"""`wsp report`: the metrics and plots of `wsp hil` from a trace alone."""
+"""`wsp report`: the metrics and plots of `wsp hil` from a trace alone.
+
+Two kinds of check. The figures themselves are pinned independently: the recorded
+trace decoded frame by frame with cantools straight from the DBC (not the project's
+codec, trace reader or metrics), each figure computed here from its definition
+(README, hil/metrics.py docstring). The equality with the metrics `wsp hil` wrote
+for the same run is a regression snapshot: both come from the same trace through the
+same metrics code, so it shows that `wsp report` reproduces `wsp hil`, not that the
+figures are right.
+"""
 
 from __future__ import annotations
 
 import json
 import shutil
 from pathlib import Path
+from typing import Any
+
+import can
+import cantools
+import pytest
 
 from hil.cli import main as wsp
 from hil.report import make_report
 from hil.trace import read_raw
 
 DATA = Path(__file__).resolve().parent / "data"
+DBC = Path(__file__).resolve().parent.parent / "can_dbc" / "wsp.dbc"
 LOCKSTEP = DATA / "paper-degraded-loaded_lockstep.log.gz"
 REALTIME = DATA / "degraded-loaded-40_realtime.log.gz"
 HIL_KEYS = (
@@ -30,7 +45,71 @@ HIL_KEYS = (
 )
 
 
+def _figures_by_hand(trace: Path) -> dict[str, Any]:
+    """The run's figures from the truth and stop frames, decoded with cantools."""
+    db = cantools.database.load_file(str(DBC))
+    names = ("PlantTruthMotion", "PlantTruthPressure", "PlantTruthReservoir", "PlantTruthStop")
+    ids = {db.get_message_by_name(n).frame_id: n for n in names}
+    cyl_max = [0.0, 0.0, 0.0]
+    aux_min = float("inf")
+    air_last = 0.0
+    in_fill_prev = [True, True, True]
+    cycles = [0, 0, 0]
+    out_samples = [0, 0, 0]
+    stop: dict[str, float] = {}
+    sim_ms: list[int] = []
+    for msg in can.LogReader(str(trace)):
+        name = ids.get(msg.arbitration_id)
+        if name is None:
+            continue
+        sig = db.decode_message(msg.arbitration_id, msg.data)
+        if name == "PlantTruthMotion":
+            sim_ms.append(int(sig["SimTime"]))
+        elif name == "PlantTruthPressure":
+            cyl_max = [max(c, float(sig[f"BcPressure{b + 1}"])) for b, c in enumerate(cyl_max)]
+        elif name == "PlantTruthReservoir":
+            aux_min = min(aux_min, float(sig["AuxResPressure1"]), float(sig["AuxResPressure2"]))
+            air_last = float(sig["AirConsumed"])
+            for b in range(3):
+                in_fill = sig[f"AppliedNO{b + 1}"] == 0 and sig[f"AppliedNC{b + 1}"] == 0
+                # a cycle: the valve pair leaves fill (or starts out of it)
+                cycles[b] += int(in_fill_prev[b] and not in_fill)
+                out_samples[b] += int(not in_fill)
+                in_fill_prev[b] = in_fill
+        else:
+            stop = {k: float(v) for k, v in sig.items()}
+    steps_ms = sorted(b - a for a, b in zip(sim_ms, sim_ms[1:], strict=False))
+    return {
+        "stopping_distance_m": stop["StopDistance"],
+        "stopping_time_s": stop["StopTime"] - stop["BrakeTime"],
+        "max_cylinder_bar": cyl_max,
+        "min_aux_reservoir_bar": aux_min,
+        "air_consumed_nl": air_last,
+        "valve_cycles": cycles,
+        "out_of_fill_samples": out_samples,
+        "sample_period_s": steps_ms[len(steps_ms) // 2] / 1000,  # median
+    }
+
+
+def test_report_figures_equal_the_trace_decoded_by_hand(tmp_path: Path) -> None:
+    m, _ = make_report(LOCKSTEP, scenario="paper-degraded-loaded", out=tmp_path, plots=False)
+    hand = _figures_by_hand(LOCKSTEP)
+    assert m["stopping_distance_m"] == pytest.approx(hand["stopping_distance_m"], abs=5e-4)
+    assert m["stopping_time_s"] == pytest.approx(hand["stopping_time_s"], abs=5e-4)
+    assert m["max_cylinder_bar"] == pytest.approx(hand["max_cylinder_bar"], abs=5e-5)
+    assert m["min_aux_reservoir_bar"] == pytest.approx(hand["min_aux_reservoir_bar"], abs=5e-5)
+    assert m["air_consumed_nl"] == pytest.approx(hand["air_consumed_nl"], abs=5e-3)
+    assert m["valve_cycles"] == hand["valve_cycles"]
+    assert min(hand["valve_cycles"]) > 0  # the WSP did cycle on every bogie
+    # time out of fill: samples out of fill times the truth frames' period
+    period = hand["sample_period_s"]
+    assert m["time_out_of_fill_s"] == pytest.approx(
+        [n * period for n in hand["out_of_fill_samples"]], abs=5e-4
+    )
+
+
 def test_report_with_scenario_equals_the_hil_run_metrics(tmp_path: Path) -> None:
+    """Regression snapshot: `wsp report` gives what `wsp hil` wrote for this run."""
     m, written = make_report(LOCKSTEP, scenario="paper-degraded-loaded", out=tmp_path)
     hil = json.loads((DATA / "paper-degraded-loaded_lockstep.json").read_text())
     assert {k: m[k] for k in HIL_KEYS} == {k: hil[k] for k in HIL_KEYS}
@@ -49,7 +128,8 @@ def test_report_with_scenario_equals_the_hil_run_metrics(tmp_path: Path) -> None
 def test_without_scenario_the_ideal_is_null_with_a_note(tmp_path: Path) -> None:
     m, _ = make_report(LOCKSTEP, out=tmp_path, plots=False)
     assert m["ideal_stopping_distance_m"] is None and m["adhesion_utilisation"] is None
-    assert m["stopping_distance_m"] == 623.898
+    stop_m = _figures_by_hand(LOCKSTEP)["stopping_distance_m"]
+    assert m["stopping_distance_m"] == pytest.approx(stop_m, abs=5e-4)
     assert any("--scenario" in n for n in m["notes"])
     json.loads((tmp_path / "metrics.json").read_text())  # strict JSON (no NaN)
 
