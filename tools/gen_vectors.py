@@ -477,8 +477,9 @@ def header(run: Run, cal: Calibration) -> list[str]:
 def generate(run: Run, max_ticks: int | None = None) -> list[str]:
     """The file's lines (no trailing newlines): header, then one line per tick.
 
-    ``max_ticks`` (for the staleness check) stops the run early; the header does not
-    depend on it, so the result is the first lines of the full file.
+    ``max_ticks`` stops the run early (a quick look at a run's start); the header
+    does not depend on it, so the result is the first lines of the full file. The
+    staleness check (tests/test_core_vectors.py, ``--check``) regenerates every tick.
     """
     limit = run.max_ticks
     if max_ticks is not None:
