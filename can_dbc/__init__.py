@@ -1,6 +1,12 @@
-"""The CAN contract of the WSP HIL rig: ``wsp.dbc`` and a codec built on it."""
+"""The CAN contract of the WSP HIL rig: ``wsp.dbc`` and what is compiled from it.
 
-from can_dbc._db import DBC_PATH, load_database
+``codec`` encodes and decodes frames with E2E protection; ``raw`` compiles signal
+positions for shift-and-mask reading; ``scaling`` turns fixed-point values into raw
+signal values; ``controller`` holds the board's three frames; ``nodes`` the message
+groups by sender and receiver; ``topology`` the wheelset and bogie counts and the tick.
+"""
+
+from can_dbc._db import DBC_PATH, load_database, shared_database
 from can_dbc.codec import (
     AliveCounterChecker,
     BogieMode,
@@ -17,15 +23,25 @@ from can_dbc.codec import (
     SignalError,
     UnknownFrameError,
     e2e_crc,
+    e2e_ok,
+    shared_codec,
 )
-from can_dbc.topology import N_BOGIES, N_WHEELSETS, SYNC_PERIOD_S
+from can_dbc.controller import BoardFrames, StatusRaw, ValveFields
+from can_dbc.nodes import PLANT, RECORDER, WSP_BOARD, protected, received_by, sent_by
+from can_dbc.raw import LayoutError, RawField, SyncReader, message_length, raw_field
+from can_dbc.topology import ENCODER_MESSAGES, N_BOGIES, N_WHEELSETS, SYNC_PERIOD_S
 
 __all__ = [
     "DBC_PATH",
+    "ENCODER_MESSAGES",
     "N_BOGIES",
     "N_WHEELSETS",
+    "PLANT",
+    "RECORDER",
     "SYNC_PERIOD_S",
+    "WSP_BOARD",
     "AliveCounterChecker",
+    "BoardFrames",
     "BogieMode",
     "Codec",
     "CodecError",
@@ -37,8 +53,21 @@ __all__ = [
     "FrameError",
     "FrameFormatError",
     "FrameLengthError",
+    "LayoutError",
+    "RawField",
     "SignalError",
+    "StatusRaw",
+    "SyncReader",
     "UnknownFrameError",
+    "ValveFields",
     "e2e_crc",
+    "e2e_ok",
     "load_database",
+    "message_length",
+    "protected",
+    "raw_field",
+    "received_by",
+    "sent_by",
+    "shared_codec",
+    "shared_database",
 ]

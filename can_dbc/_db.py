@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import cantools
@@ -21,3 +22,13 @@ def load_database(path: str | Path | None = None, *, strict: bool = True) -> Dat
     if not isinstance(db, Database):  # pragma: no cover - a .dbc always loads as CAN
         raise TypeError(f"{path or DBC_PATH} is not a CAN database")
     return db
+
+
+@functools.lru_cache(maxsize=1)
+def shared_database() -> Database:
+    """One parsed ``wsp.dbc`` per process, for the layouts compiled from it.
+
+    Parsing costs about 20 ms. Treat the result as read-only; ``load_database`` gives a
+    private copy to edit.
+    """
+    return load_database()

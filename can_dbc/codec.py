@@ -30,6 +30,7 @@ Exception tree (all are ``ValueError``)::
 from __future__ import annotations
 
 import enum
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, cast
@@ -39,7 +40,7 @@ from cantools.database.can import Database, Message
 from cantools.database.errors import EncodeError as _CantoolsEncodeError
 from crccheck.crc import Crc8Autosar
 
-from can_dbc._db import load_database
+from can_dbc._db import load_database, shared_database
 
 CRC_SIGNAL = "Crc"
 """Name of the E2E CRC signal (byte 0) in every protected message."""
@@ -358,6 +359,22 @@ class Codec:
             is_fd=msg.is_fd,
             scaling=scaling,
         )
+
+
+@functools.lru_cache(maxsize=1)
+def shared_codec() -> Codec:
+    """One ``Codec`` on the shared ``wsp.dbc``, for decoding and for its layout.
+
+    Building a ``Codec`` parses the DBC (about 20 ms, as long as replaying thousands of
+    frames). Do not ``encode`` with it without an explicit counter: its running alive
+    counters would be shared by every caller; a sending node makes its own ``Codec``.
+    """
+    return Codec(shared_database())
+
+
+def e2e_ok(payload: bytes | bytearray | memoryview, data_id: int) -> bool:
+    """True if byte 0 of ``payload`` is its E2E Profile 2 CRC (``e2e_crc``)."""
+    return e2e_crc(payload, data_id) == payload[0]
 
 
 # --------------------------------------------------------------------------- alive counter

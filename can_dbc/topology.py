@@ -14,21 +14,27 @@ from __future__ import annotations
 
 import re
 
-from can_dbc._db import load_database
+from can_dbc._db import shared_database
 
 
-def _count(names: list[str], pattern: str) -> int:
-    found = sorted(int(m.group(1)) for n in names if (m := re.fullmatch(pattern, n)))
-    if found != list(range(1, len(found) + 1)):  # pragma: no cover - a DBC edit gone wrong
-        raise ValueError(f"wsp.dbc: {pattern} must be numbered 1..N without gaps, got {found}")
-    return len(found)
+def _numbered(names: list[str], pattern: str) -> tuple[str, ...]:
+    """The names matching ``pattern`` (one group: the number), ordered 1..N."""
+    found = sorted((int(m.group(1)), n) for n in names if (m := re.fullmatch(pattern, n)))
+    numbers = [k for k, _ in found]
+    if numbers != list(range(1, len(found) + 1)):  # pragma: no cover - a DBC edit gone wrong
+        raise ValueError(f"wsp.dbc: {pattern} must be numbered 1..N without gaps, got {numbers}")
+    return tuple(n for _, n in found)
 
 
-_db = load_database()
-N_WHEELSETS: int = _count([m.name for m in _db.messages], r"EncoderReading(\d+)")
+_db = shared_database()
+ENCODER_MESSAGES: tuple[str, ...] = _numbered(
+    [m.name for m in _db.messages], r"EncoderReading(\d+)"
+)
+"""The encoder reading messages in wheelset order: index j is wheelset j + 1."""
+N_WHEELSETS: int = len(ENCODER_MESSAGES)
 """Wheelsets on the wagon: one ``EncoderReadingN`` message each."""
-N_BOGIES: int = _count(
-    [s.name for s in _db.get_message_by_name("ValveCommand").signals], r"NO(\d+)"
+N_BOGIES: int = len(
+    _numbered([s.name for s in _db.get_message_by_name("ValveCommand").signals], r"NO(\d+)")
 )
 """Bogies on the wagon: one ``NOn``/``NCn`` valve pair each in ``ValveCommand``."""
 SYNC_PERIOD_S: float = int(_db.get_message_by_name("Sync").cycle_time or 0) / 1000.0

@@ -6,13 +6,31 @@ the in-process `wsp sim` loop alike: a decoded encoder reading goes into
 reading arrived since the previous tick), runs one core step and leaves the result
 in `outputs`. It allocates nothing per tick. It does not check CRCs or counters:
 the bus side does that and only hands over readings that passed.
+
+`snapshot()` / `restore()` save and put back everything a tick changes (the core's
+changing state and the encoder buffers), so that a caller can try a tick twice (the
+replay's search for where a late board read its frames).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from firmware import core
 from firmware.calibration import Calibration
-from firmware.state import N_WHEELSETS, CoreInputs, CoreOutputs
+from firmware.state import N_WHEELSETS, CoreInputs, CoreOutputs, CoreVars
+
+
+@dataclass(slots=True)
+class BoardSnapshot:
+    """A board's changing state at one moment (``Board.snapshot``)."""
+
+    core: CoreVars
+    count: list[int]
+    edge_us: list[int]
+    sample_us: list[int]
+    fresh: list[int]
+    ticks: int
 
 
 class Board:
@@ -54,3 +72,21 @@ class Board:
         core.step(self.state, inp, self.outputs)
         self.ticks += 1
         return self.outputs
+
+    def snapshot(self) -> BoardSnapshot:
+        """A copy of everything ``on_encoder`` and ``tick`` change (not the outputs,
+        which the next tick overwrites whole, nor the calibration's constants)."""
+        saved = CoreVars()
+        saved.copy_from(self.state)
+        return BoardSnapshot(
+            saved, self.count[:], self.edge_us[:], self.sample_us[:], self.fresh[:], self.ticks
+        )
+
+    def restore(self, snap: BoardSnapshot) -> None:
+        """Put back the state of ``snap``, in place (the same lists stay)."""
+        self.state.copy_from(snap.core)
+        self.count[:] = snap.count
+        self.edge_us[:] = snap.edge_us
+        self.sample_us[:] = snap.sample_us
+        self.fresh[:] = snap.fresh
+        self.ticks = snap.ticks

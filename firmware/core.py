@@ -59,13 +59,13 @@ from firmware.slide_logic import (
     creep_q16,
     threshold_q16,
 )
-from firmware.state import N_WHEELSETS, CoreInputs, CoreOutputs, CoreState
+from firmware.state import N_WHEELSETS, CoreInputs, CoreOutputs, CoreState, CoreVars
 from firmware.wheel_speed import update_wheel
 
 if TYPE_CHECKING:
     from firmware.calibration import Calibration
 
-__all__ = ["CoreInputs", "CoreOutputs", "CoreState", "init", "reset", "step"]
+__all__ = ["CoreInputs", "CoreOutputs", "CoreState", "CoreVars", "init", "reset", "step"]
 
 KMH_PER_MPS = 3.6
 WIDTH_VIOLATIONS_MAX = 0xFFFFFFFF  # uint32 saturation
@@ -108,7 +108,8 @@ def init(calibration: Calibration, debug: bool = False) -> CoreState:
 
 
 def reset(state: CoreState) -> None:
-    """Zero the dynamic state in place (constants kept): the next step is a first tick."""
+    """Zero the changing state (``CoreVars``) in place, constants kept: the next step is
+    a first tick."""
     st = state
     for j in range(N_WHEELSETS):
         st.seeded[j] = 0

@@ -2,11 +2,12 @@
 
 Receives the encoder frames (CRC, alive counter, length and id checked; failures
 counted and ignored) into the board's latest-value buffers, ticks the core at
-10 Hz and sends ValveCommand, WspStatus and WspCreep.
+10 Hz and sends ValveCommand, WspStatus and WspCreep (``can_dbc.BoardFrames``).
 
 Modes:
 - realtime: its own scheduler on the monotonic clock with absolute deadlines
-  (tick k at t0 + k * 100 ms: no drift), measuring tick jitter and overruns;
+  (tick k at t0 + k * the calibration's ``tick_period_s``, 100 ms: no drift),
+  measuring tick jitter and overruns;
 - lockstep: it ticks on the plant's Sync frame, as a board ticks on its timer
   interrupt, and answers with the Sync's tick number.
 On SIGINT/SIGTERM, a bus error, a bus that goes away or any unexpected error, it
@@ -34,20 +35,25 @@ from typing import Any
 
 import can
 
-from can_dbc import AliveCounterChecker, Codec, FrameError
+from can_dbc import (
+    ENCODER_MESSAGES,
+    WSP_BOARD,
+    AliveCounterChecker,
+    BoardFrames,
+    Codec,
+    FrameError,
+    received_by,
+)
 from can_dbc.bus import BusIO, BusOpenError, add_bus_arguments, enlarge_receive_buffer, open_bus
 from firmware.board import Board
 from firmware.calibration import CalibrationError, load_calibration
 from firmware.faults import NAMES, STATUS_MASK, describe
+from firmware.fixed import Q16_SHIFT
 from firmware.scheduling import set_realtime_priority
-from firmware.state import N_BOGIES, N_WHEELSETS
 
-TICK_S = 0.1
 FAULT_LOG_MAX = 2000
 ENCODER_COUNTER_MAX_DELTA = 3  # E2E MaxDeltaCounter: up to 2 lost frames still fresh
 SPIN_S = 0.002  # realtime: poll instead of sleeping this close to a deadline
-ENCODER_NAMES = tuple(f"EncoderReading{j + 1}" for j in range(N_WHEELSETS))
-Q16 = 65536.0
 
 
 class FirmwareNode:
@@ -60,8 +66,9 @@ class FirmwareNode:
         self.controller = controller
         self.codec = Codec()
         self.counters = AliveCounterChecker(max_delta=ENCODER_COUNTER_MAX_DELTA)
-        self.encoder_index = {self.codec.frame_id(n): j for j, n in enumerate(ENCODER_NAMES)}
-        self.encoder_name = dict(enumerate(ENCODER_NAMES))
+        self.frames = BoardFrames(Q16_SHIFT)
+        self.encoder_index = {self.codec.frame_id(n): j for j, n in enumerate(ENCODER_MESSAGES)}
+        self.encoder_name = dict(enumerate(ENCODER_MESSAGES))
         self.sync_id = self.codec.frame_id("Sync")
         self.known_ids = {self.codec.frame_id(n) for n in self.codec.message_names}
         self.rejected: dict[str, int] = {}
@@ -72,7 +79,6 @@ class FirmwareNode:
         self.last_error = ""
         self.fault_log: list[tuple[int, int]] = []
         self._last_faults = 0
-        self._valves: dict[str, int] = {f"N{c}{b + 1}": 0 for b in range(N_BOGIES) for c in "OC"}
 
     def _reject(self, kind: str) -> None:
         self.rejected[kind] = self.rejected.get(kind, 0) + 1
@@ -108,34 +114,25 @@ class FirmwareNode:
         """One core step on the buffered readings, then send the three WSP frames."""
         out = self.board.tick()
         self.ticks += 1
-        t = (out.tick if tick_no is None else tick_no) & 0xFFFF
+        t = self.frames.tick_raw(out.tick if tick_no is None else tick_no)
         if out.faults != self._last_faults and len(self.fault_log) < FAULT_LOG_MAX:
             self.fault_log.append((t, out.faults))
         self._last_faults = out.faults
-        energise = self.controller == "paper"
-        for b in range(N_BOGIES):
-            self._valves[f"NO{b + 1}"] = out.no_cmd[b] if energise else 0
-            self._valves[f"NC{b + 1}"] = out.nc_cmd[b] if energise else 0
-        self._send("ValveCommand", {**self._valves, "Tick": t})
-        status: dict[str, Any] = {
-            "VEst": min(65535, max(0, round(out.v_est * 1000 / Q16))),
-            "Faults": out.faults & STATUS_MASK,
-            "Tick": t,
-        }
-        for b in range(N_BOGIES):
-            status[f"Mode{b + 1}"] = out.bogie_state[b] if energise else 0
-        self._send("WspStatus", status)
-        creep = {
-            f"Creep{j + 1}": max(-512, min(511, round(out.creep[j] / Q16 / 0.002)))
-            for j in range(N_WHEELSETS)
-        }
-        self._send("WspCreep", creep)
+        fr = self.frames
+        if self.controller == "paper":
+            bits = fr.valve_bits(out.no_cmd, out.nc_cmd)
+            modes: list[int] | tuple[int, ...] = out.bogie_state
+        else:  # valves never energised, every bogie reported OFF
+            bits = 0
+            modes = (0,) * len(out.bogie_state)
+        self._send("ValveCommand", fr.valve_signals(bits, t))
+        status = fr.status_raw(out.v_est, modes, out.faults & STATUS_MASK)
+        self._send("WspStatus", fr.status_signals(status, t))
+        self._send("WspCreep", fr.creep_signals(fr.creep_raw(out.creep)))
 
     def send_safe_state(self) -> None:
         """Valves de-energised on every bogie: fill, brakes applied."""
-        for key in self._valves:
-            self._valves[key] = 0
-        self._send("ValveCommand", {**self._valves, "Tick": self.board.state.tick & 0xFFFF})
+        self._send("ValveCommand", self.frames.valve_signals(0, self.board.state.tick))
 
     def fault_counters(self) -> dict[str, int]:
         """Onset counter of every fault code that occurred (firmware.faults names)."""
@@ -174,13 +171,15 @@ class FirmwareNode:
                 msg = self._recv(0.0)
 
     def run_realtime(self, stats: dict[str, Any]) -> None:
-        """Absolute deadlines t0 + k * TICK_S on the monotonic clock."""
+        """Absolute deadlines t0 + k * period on the monotonic clock, the period being
+        the calibration's ``tick_period_s`` (the one the core's dt assumes)."""
+        period_s = self.board.calibration.tick_period_s
         jitter_us: list[float] = []
         overruns = 0
-        t0 = time.monotonic() + TICK_S
+        t0 = time.monotonic() + period_s
         k = 0
         while not self.stop:
-            deadline = t0 + k * TICK_S
+            deadline = t0 + k * period_s
             now = time.monotonic()
             if now < deadline:
                 # Sleep in the bus wait until SPIN_S before the deadline, then poll:
@@ -193,9 +192,9 @@ class FirmwareNode:
             jitter_us.append((now - deadline) * 1e6)
             self.tick()
             k += 1
-            late = time.monotonic() - (t0 + k * TICK_S)
+            late = time.monotonic() - (t0 + k * period_s)
             if late > 0:  # the next deadline already passed: an overrun; skip to the future
-                skipped = int(late // TICK_S) + 1
+                skipped = int(late // period_s) + 1
                 overruns += skipped
                 k += skipped
         stats["jitter_us"] = jitter_us
@@ -209,7 +208,7 @@ def board_filters() -> list[dict[str, int]]:
     filters would drop them); the in-process checks still count anything odd that
     matches, e.g. a wrong DLC or a bad CRC on an encoder id."""
     codec = Codec()
-    ids = [codec.frame_id("Sync")] + [codec.frame_id(n) for n in ENCODER_NAMES]
+    ids = [codec.frame_id(n) for n in received_by(WSP_BOARD)]
     return [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids]
 
 

@@ -1,7 +1,9 @@
-"""The core's three records: caller-owned state, inputs and outputs (C structs).
+"""The core's records: caller-owned state, inputs and outputs (C structs).
 
 All three are allocated once (``CoreInputs()``, ``CoreOutputs()``, ``core.init``) and
-then written in place; ``step`` never creates one.  Every field is an int or a list of
+then written in place; ``step`` never creates one.  The state is an instance in the
+CMSIS manner: ``CoreState`` holds the constants ``init`` derives and inherits the
+changing part, ``CoreVars``, which alone ``reset`` zeroes and a snapshot copies.  Every field is an int or a list of
 ints of fixed length, with its C type in the comment.  Wheelsets are indexed 0..5,
 bogies 0..2, ``BOGIE_OF_WHEELSET = (0, 0, 1, 1, 2, 2)`` (docs/seams.md).
 
@@ -70,31 +72,35 @@ class CoreOutputs:
         self.tick: int = 0
 
 
-class CoreState:
-    """Caller-owned controller state: constants from ``init`` plus the dynamic part.
+_VAR_SCALARS = ("v_est", "v_est_ready", "tick", "width_violations", "prev_faults")
+_VAR_LISTS = (
+    "seeded",
+    "ready",
+    "fresh",
+    "age",
+    "prev_count",
+    "prev_sample",
+    "since_edge",
+    "since_known",
+    "speed",
+    "faulty",
+    "zero_run",
+    "norec_run",
+    "out_run",
+    "inhibited",
+    "passive",
+    "fault_count",
+)
 
-    Constants (fixed point, computed once by ``firmware.core.init``):
-      k_pulse[6]      int64  distance per pulse, speed_q16 = dc * k_pulse // dt_us
-      tick_us         int32  nominal tick period, us
-      max_gap_ticks   uint8  longest run of unusable readings after which the 20-bit
-                             clock can still be differenced (else re-seed)
-      amin_dt         int32  Q16.16 m/s, a_min * tick period (negative)
-      reference_rank  uint8  1: v_max is the fastest measured wheelset; 2: the second
-                             fastest (the fastest when only one was measured)
-      cutoff          int32  Q16.16 m/s, WSP off below it
-      band_lower[n]   int32  Q16.16 m/s, lower edge of each Table 2 band
-      threshold[n]    int32  Q16, creep threshold of each band
-      n_bands         uint8
-      debug           bool   check intermediates against their C widths
-      safety_ticks    uint16 safety timer in ticks (a bogie may be out of fill this many
-                             consecutive ticks, no more)
-      jump_max        int32  Q16.16 m/s, largest plausible speed change per tick
-      zero_speed      int32  Q16.16 m/s, below it a wheelset "reads zero"
-      zero_ticks      uint16 ticks a wheelset may read zero while moving
-      norec_ticks     uint16 ticks a wheelset of a released bogie may show creep above
-                             the threshold while its partner rolls
-      min_advance_us  int32  a usable reading's sample time must advance at least this
-    Dynamic (zeroed by ``reset``), per wheelset j:
+
+class CoreVars:
+    """The core's changing state: zeroed by ``reset``, written by every ``step``.
+
+    This is the state buffer of a CMSIS-style instance: everything a tick changes, and
+    nothing else, so that saving and restoring the controller is one plain copy
+    (``copy_from``, a ``memcpy`` in C) and the constants are never copied or touched.
+
+    Per wheelset j:
       seeded[j]       uint8  a previous reading is stored
       ready[j]        uint8  speed[j] holds a speed (or an upper bound of it) usable
                              for creep
@@ -119,63 +125,9 @@ class CoreState:
     faults), fault_count[32] (uint16 each, saturating: onsets of each fault bit).
     """
 
-    __slots__ = (
-        "k_pulse",
-        "tick_us",
-        "max_gap_ticks",
-        "amin_dt",
-        "reference_rank",
-        "cutoff",
-        "band_lower",
-        "threshold",
-        "n_bands",
-        "debug",
-        "safety_ticks",
-        "jump_max",
-        "zero_speed",
-        "zero_ticks",
-        "norec_ticks",
-        "min_advance_us",
-        "seeded",
-        "ready",
-        "fresh",
-        "age",
-        "prev_count",
-        "prev_sample",
-        "since_edge",
-        "since_known",
-        "speed",
-        "v_est",
-        "v_est_ready",
-        "tick",
-        "width_violations",
-        "faulty",
-        "zero_run",
-        "norec_run",
-        "out_run",
-        "inhibited",
-        "passive",
-        "prev_faults",
-        "fault_count",
-    )
+    __slots__ = _VAR_SCALARS + _VAR_LISTS
 
     def __init__(self) -> None:
-        self.k_pulse: list[int] = [0] * N_WHEELSETS
-        self.tick_us: int = 0
-        self.max_gap_ticks: int = 0
-        self.amin_dt: int = 0
-        self.reference_rank: int = 1
-        self.cutoff: int = 0
-        self.band_lower: list[int] = []
-        self.threshold: list[int] = []
-        self.n_bands: int = 0
-        self.debug: bool = False
-        self.safety_ticks: int = 0
-        self.jump_max: int = 0
-        self.zero_speed: int = 0
-        self.zero_ticks: int = 0
-        self.norec_ticks: int = 0
-        self.min_advance_us: int = 0
         self.seeded: list[int] = [0] * N_WHEELSETS
         self.ready: list[int] = [0] * N_WHEELSETS
         self.fresh: list[int] = [0] * N_WHEELSETS
@@ -197,3 +149,79 @@ class CoreState:
         self.passive: list[int] = [0] * N_BOGIES
         self.prev_faults: int = 0
         self.fault_count: list[int] = [0] * N_FAULT_BITS
+
+    def copy_from(self, other: CoreVars) -> None:
+        """Overwrite this changing state with ``other``'s, in place (lists keep their
+        identity, so references the caller holds stay valid). Constants are untouched:
+        ``other`` may be a ``CoreState`` or a bare ``CoreVars`` saved from one."""
+        for name in _VAR_SCALARS:
+            setattr(self, name, getattr(other, name))
+        for name in _VAR_LISTS:
+            getattr(self, name)[:] = getattr(other, name)
+
+
+class CoreState(CoreVars):
+    """The controller instance: the constants ``init`` derives, and (inherited from
+    ``CoreVars``) the changing state. ``step`` reads the constants and never writes
+    them; ``reset`` zeroes only the changing state.
+
+    Constants (fixed point, computed once by ``firmware.core.init``):
+      k_pulse[6]      int64  distance per pulse, speed_q16 = dc * k_pulse // dt_us
+      tick_us         int32  nominal tick period, us
+      max_gap_ticks   uint8  longest run of unusable readings after which the 20-bit
+                             clock can still be differenced (else re-seed)
+      amin_dt         int32  Q16.16 m/s, a_min * tick period (negative)
+      reference_rank  uint8  1: v_max is the fastest measured wheelset; 2: the second
+                             fastest (the fastest when only one was measured)
+      cutoff          int32  Q16.16 m/s, WSP off below it
+      band_lower[n]   int32  Q16.16 m/s, lower edge of each Table 2 band
+      threshold[n]    int32  Q16, creep threshold of each band
+      n_bands         uint8
+      debug           bool   check intermediates against their C widths
+      safety_ticks    uint16 safety timer in ticks (a bogie may be out of fill this many
+                             consecutive ticks, no more)
+      jump_max        int32  Q16.16 m/s, largest plausible speed change per tick
+      zero_speed      int32  Q16.16 m/s, below it a wheelset "reads zero"
+      zero_ticks      uint16 ticks a wheelset may read zero while moving
+      norec_ticks     uint16 ticks a wheelset of a released bogie may show creep above
+                             the threshold while its partner rolls
+      min_advance_us  int32  a usable reading's sample time must advance at least this
+    """
+
+    __slots__ = (
+        "k_pulse",
+        "tick_us",
+        "max_gap_ticks",
+        "amin_dt",
+        "reference_rank",
+        "cutoff",
+        "band_lower",
+        "threshold",
+        "n_bands",
+        "debug",
+        "safety_ticks",
+        "jump_max",
+        "zero_speed",
+        "zero_ticks",
+        "norec_ticks",
+        "min_advance_us",
+    )
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.k_pulse: list[int] = [0] * N_WHEELSETS
+        self.tick_us: int = 0
+        self.max_gap_ticks: int = 0
+        self.amin_dt: int = 0
+        self.reference_rank: int = 1
+        self.cutoff: int = 0
+        self.band_lower: list[int] = []
+        self.threshold: list[int] = []
+        self.n_bands: int = 0
+        self.debug: bool = False
+        self.safety_ticks: int = 0
+        self.jump_max: int = 0
+        self.zero_speed: int = 0
+        self.zero_ticks: int = 0
+        self.norec_ticks: int = 0
+        self.min_advance_us: int = 0

@@ -1,0 +1,79 @@
+"""Physical values held as fixed-point integers, to the raw integers of DBC signals.
+
+A controller keeps its values in fixed point (``x`` stands for ``x / 2**frac_bits``);
+the DBC says how a physical value goes on the wire: ``raw = (physical - offset) /
+factor``, rounded, within the signal's range. ``FixedToRaw`` does both steps in exact
+rational arithmetic, with the factor and offset as the DBC writes them (``0.002`` is
+1/500, not the nearest binary fraction), rounding half to even (Python's ``round``,
+which cantools uses too), then clamping to the signal's [minimum, maximum] (and to
+what its bits can hold). It is therefore the same integer on every machine and in a
+C port: ``raw = clamp(round_half_even((x * num - bias) / den))``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from fractions import Fraction
+from math import gcd
+
+from cantools.database.can import Database
+
+from can_dbc.raw import message, raw_field
+
+
+@dataclass(frozen=True, slots=True)
+class FixedToRaw:
+    """``raw = clamp(round_half_even((x * num - bias) / den), lo, hi)``, ``den > 0``."""
+
+    name: str
+    num: int
+    bias: int
+    den: int
+    lo: int
+    hi: int
+
+    def __call__(self, x: int) -> int:
+        q, r = divmod(x * self.num - self.bias, self.den)
+        twice = 2 * r
+        if twice > self.den or (twice == self.den and q & 1):
+            q += 1
+        if q < self.lo:
+            return self.lo
+        if q > self.hi:
+            return self.hi
+        return q
+
+
+def _exact(value: float | int) -> Fraction:
+    # The decimal the DBC wrote (cantools keeps the parsed float; repr gives it back).
+    return Fraction(repr(value)) if isinstance(value, float) else Fraction(value)
+
+
+def fixed_to_raw(
+    message_name: str, signal: str, frac_bits: int, db: Database | None = None
+) -> FixedToRaw:
+    """Compile the encoder of ``message_name.signal`` for values with ``frac_bits``
+    fractional bits (16 for Q16.16), from the signal's factor, offset and range."""
+    sig = message(message_name, db).get_signal_by_name(signal)
+    field = raw_field(message_name, signal, db)
+    factor, offset = _exact(sig.scale), _exact(sig.offset)
+    if factor == 0:  # pragma: no cover - a DBC edit gone wrong
+        raise ValueError(f"{message_name}.{signal}: factor 0")
+    # raw = (x / 2**f - offset) / factor = (x - offset * 2**f) / (2**f * factor)
+    one = 1 << frac_bits
+    scale = 1 / (one * factor)  # raw per unit of x
+    bias = offset * one * scale
+    den = scale.denominator * bias.denominator // gcd(scale.denominator, bias.denominator)
+    num = scale.numerator * (den // scale.denominator)
+    bias_n = bias.numerator * (den // bias.denominator)
+    if field.signed:
+        lo, hi = -(1 << (field.length - 1)), (1 << (field.length - 1)) - 1
+    else:
+        lo, hi = 0, field.mask
+    for bound, pick in ((sig.minimum, max), (sig.maximum, min)):
+        if bound is not None:
+            raw = round((_exact(bound) - offset) / factor)
+            lo, hi = (pick(lo, raw), hi) if pick is max else (lo, pick(hi, raw))
+    if factor < 0:  # pragma: no cover - no WSP signal has a negative factor
+        lo, hi = min(lo, hi), max(lo, hi)
+    return FixedToRaw(f"{message_name}.{signal}", num, bias_n, den, lo, hi)
