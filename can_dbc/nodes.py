@@ -39,9 +39,7 @@ def received_by(node: str) -> tuple[str, ...]:
     """Names of the messages with a signal ``node`` receives, in DBC order."""
     _check(node)
     return tuple(
-        m.name
-        for m in shared_database().messages
-        if any(node in s.receivers for s in m.signals)
+        m.name for m in shared_database().messages if any(node in s.receivers for s in m.signals)
     )
 
 

@@ -3,9 +3,10 @@
 All three are allocated once (``CoreInputs()``, ``CoreOutputs()``, ``core.init``) and
 then written in place; ``step`` never creates one.  The state is an instance in the
 CMSIS manner: ``CoreState`` holds the constants ``init`` derives and inherits the
-changing part, ``CoreVars``, which alone ``reset`` zeroes and a snapshot copies.  Every field is an int or a list of
-ints of fixed length, with its C type in the comment.  Wheelsets are indexed 0..5,
-bogies 0..2, ``BOGIE_OF_WHEELSET = (0, 0, 1, 1, 2, 2)`` (docs/seams.md).
+changing part, ``CoreVars``, which alone ``reset`` zeroes and a snapshot copies.
+Every field is an int or a list of ints of fixed length, with its C type in the
+comment.  Wheelsets are indexed 0..5, bogies 0..2,
+``BOGIE_OF_WHEELSET = (0, 0, 1, 1, 2, 2)`` (docs/seams.md).
 
 These classes do not validate what a caller writes into them: ``step`` range-checks the
 input values and reports faults, but replacing a list by one of another length or type

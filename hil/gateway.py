@@ -29,15 +29,25 @@ from typing import Any
 
 import can
 
-from can_dbc import Codec
+from can_dbc import (
+    ENCODER_MESSAGES,
+    N_WHEELSETS,
+    WSP_BOARD,
+    Codec,
+    SyncReader,
+    protected,
+    received_by,
+    sent_by,
+)
 from can_dbc.bus import BusIO, enlarge_receive_buffer
 from hil.faults import Fault, FaultSet, FaultSpecError, parse_spec
 
-TICK_S = 0.1
-ENCODER_NAMES = tuple(f"EncoderReading{j + 1}" for j in range(6))
-TO_FW_NAMES = ("Sync", *ENCODER_NAMES)
-TO_PLANT_NAMES = ("ValveCommand", "WspStatus", "WspCreep")
-E2E_NAMES = (*ENCODER_NAMES, "ValveCommand")
+TO_FW_NAMES = received_by(WSP_BOARD)
+"""Forwarded from the plant's bus to the firmware's: what the board receives."""
+TO_PLANT_NAMES = sent_by(WSP_BOARD)
+"""Forwarded from the firmware's bus to the plant's (and its recorder): what the board sends."""
+E2E_NAMES = protected()
+"""The frames loss, bursts, duplication and CRC faults act on: the E2E-protected ones."""
 
 
 def _filters(codec: Codec, names: tuple[str, ...]) -> list[dict[str, Any]]:
@@ -52,7 +62,7 @@ class FloodGenerator:
     def __init__(self, codec: Codec, rng: random.Random) -> None:
         self.rng = rng
         self.codec = codec
-        self.encoder_ids = [codec.frame_id(n) for n in ENCODER_NAMES]
+        self.encoder_ids = [codec.frame_id(n) for n in ENCODER_MESSAGES]
         self.sync_id = codec.frame_id("Sync")
         self.known = {codec.frame_id(n) for n in codec.message_names}
         self.unknown = [i for i in range(0x7FF) if i not in self.known]
@@ -68,9 +78,9 @@ class FloodGenerator:
             return can.Message(arbitration_id=aid, data=r.randbytes(n), is_extended_id=False)
         if kind == "bad_crc":
             # A well-formed reading with random fields, its CRC byte made wrong.
-            j = r.randrange(6)
+            j = r.randrange(N_WHEELSETS)
             msg = self.codec.make_message(
-                ENCODER_NAMES[j],
+                ENCODER_MESSAGES[j],
                 {"PulseCount": r.randrange(4096), "EdgeTime": r.randrange(1 << 20),
                  "SampleTime": r.randrange(1 << 20)},
                 scaling=False,
@@ -117,7 +127,8 @@ class Gateway:
         self.faults = faults.gateway
         self.rng = random.Random(seed)
         self.codec = Codec()
-        self.sync_id = self.codec.frame_id("Sync")
+        self.sync = SyncReader(self.codec.db)
+        self.sync_id = self.sync.frame_id
         self.e2e_ids = {self.codec.frame_id(n) for n in E2E_NAMES}
         self.t = 0.0  # plant time from the latest Sync
         self.queue: list[tuple[float, int, BusIO, can.Message]] = []
@@ -148,9 +159,9 @@ class Gateway:
     def process(self, msg: can.Message, to_fw: bool) -> None:
         """One frame received on one side: forward it (or not) to the other."""
         if to_fw and msg.arbitration_id == self.sync_id and not msg.is_extended_id:
-            data = bytes(msg.data)
-            if len(data) >= 6:  # Sync: Tick (16 bit), SimTime (32 bit, ms)
-                self.t = int.from_bytes(data[2:6], "little") / 1000.0
+            t = self.sync.sim_time_s(msg.data)
+            if t is not None:
+                self.t = t
         dest = self.fw_bus if to_fw else self.plant_bus
         e2e = msg.arbitration_id in self.e2e_ids and not msg.is_extended_id
         delay_s = 0.0

@@ -25,7 +25,7 @@ from typing import IO, Any
 
 import can
 
-from can_dbc import Codec
+from can_dbc import SyncReader
 from can_dbc.bus import BusIO, enlarge_receive_buffer, open_bus
 from hil.metrics import compute_metrics
 from hil.offline import run as run_offline
@@ -78,7 +78,7 @@ def _wait_ready(proc: subprocess.Popen[str], timeout_s: float) -> None:
             continue
         if "firmware: ready" in line:
             return
-    raise HilError("firmware process did not report ready within {timeout_s} s")
+    raise HilError(f"firmware process did not report ready within {timeout_s} s")
 
 
 class BurstRecorder(threading.Thread):
@@ -162,13 +162,15 @@ def _terminate(proc: subprocess.Popen[Any], timeout_s: float = 10.0) -> int:
 class _SyncWatch(can.Listener):
     """The plant time of the latest Sync the recorder saw (for kill/restart)."""
 
-    def __init__(self, sync_id: int) -> None:
-        self.sync_id = sync_id
+    def __init__(self) -> None:
+        self.sync = SyncReader()
         self.t = -1.0
 
     def on_message_received(self, msg: can.Message) -> None:
-        if msg.arbitration_id == self.sync_id and not msg.is_extended_id and len(msg.data) >= 6:
-            self.t = int.from_bytes(bytes(msg.data[2:6]), "little") / 1000.0
+        if msg.arbitration_id == self.sync.frame_id and not msg.is_extended_id:
+            t = self.sync.sim_time_s(msg.data)
+            if t is not None:
+                self.t = t
 
 
 def _start_firmware(
@@ -297,8 +299,7 @@ def run_hil_fault(st: HilSettings) -> tuple[int, dict[str, Any]]:
     ]
     recorders = []
     watch = _Activity()
-    codec = Codec()
-    syncs = _SyncWatch(codec.frame_id("Sync"))
+    syncs = _SyncWatch()
     for bus, name, extra in (
         (rec_buses[0], "trace.log", [watch, syncs]),
         (rec_buses[1], "trace_fw.log", []),

@@ -301,7 +301,7 @@ def _late_read(frames: list[RawFrame], n_moved: int) -> tuple[list[RawFrame], in
     return rest[:at] + [frames[i] for i in moved] + rest[at:], i_vc
 
 
-def test_frames_the_board_read_late_are_realigned_to_the_next_tick(monkeypatch) -> None:
+def test_frames_the_board_read_late_are_realigned_to_the_next_tick() -> None:
     from hil import replay as replay_mod
 
     frames = read_raw(DATA / REALTIME[0])
@@ -312,6 +312,5 @@ def test_frames_the_board_read_late_are_realigned_to_the_next_tick(monkeypatch) 
     assert res.identical, res.first_divergence or res.first_status_mismatch
     assert res.realigned_ticks == 1 and res.ticks == base.ticks
     # without realignment the same trace does not reproduce that tick's outputs
-    monkeypatch.setattr(replay_mod, "REALIGN_MAX_FRAMES", 0)
-    plain = replay_mod.Replayer(strict=True).replay(late, mode="realtime")
+    plain = replay_mod.Replayer(strict=True, realign_max_frames=0).replay(late, mode="realtime")
     assert not plain.identical and plain.realigned_ticks == 0

@@ -42,7 +42,12 @@ def add_subparser(sub: Any) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from hil.replay import format_divergence, replay_file
+    from hil.replay import (
+        format_divergence,
+        format_status_mismatch,
+        format_summary,
+        replay_file,
+    )
     from hil.trace import trace_in
 
     if args.pulses_per_rev is not None and not 1 <= args.pulses_per_rev <= 100000:
@@ -59,28 +64,8 @@ def main(args: argparse.Namespace) -> int:
     if res.first_divergence is not None:
         print(format_divergence(res.first_divergence))
     if res.first_status_mismatch is not None:
-        m = res.first_status_mismatch
-        print(
-            f"first {m['frame']} mismatch: tick {m['tick']} (line/frame {m['where']}): "
-            f"recorded {m.get('recorded', m.get('recorded_raw'))}, "
-            f"replayed {m.get('replayed', m.get('replayed_raw'))}"
-        )
-    verdict = "IDENTICAL" if res.identical else "DIVERGES"
-    safe = res.safe_state
-    print(
-        f"replay of {path} ({res.mode}, controller {res.controller}): {verdict}\n"
-        f"  {res.ticks} ticks, {res.compared} of {res.valve_commands} valve command frames "
-        f"compared, {res.divergences} divergence(s) on {len(res.divergent_ticks)} tick(s)\n"
-        f"  final safe-state command: "
-        f"{'none' if safe is None else ('all zero' if safe['all_zero'] else 'NOT all zero')}"
-        f"; status/creep frames differing: {res.status_mismatches}/{res.creep_mismatches}"
-        + (f"; realigned realtime ticks: {res.realigned_ticks}" if res.mode == "realtime" else "")
-        + f"\n  {res.frames} frames ({res.skipped_frames} not needed, "
-        f"{res.unknown_frames} unknown to the DBC"
-        + (f": {res.unknown_ids}" if res.unknown_ids else "")
-        + f", rejected {res.rejected or 0}) in {res.elapsed_s:.3f} s, "
-        f"{res.frames_per_s:,.0f} frames/s"
-    )
+        print(format_status_mismatch(res.first_status_mismatch))
+    print(format_summary(res, path))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(res.to_json(), indent=2) + "\n")

@@ -1,0 +1,45 @@
+"""Replay a recorded trace through the firmware core and compare its valve commands.
+
+The recorded encoder frames go into a `firmware.board.Board` exactly as
+`python -m firmware` feeds it (same checks: classic frame, DLC, E2E CRC, alive
+counter advancing by one; a frame failing them is counted and not fed), and the
+board ticks where the recorded firmware ticked:
+
+* lockstep traces (they have Sync frames): on each Sync, after the encoder frames
+  recorded before it. Sync k is answered by the ValveCommand with Tick k
+  (`hil.replay.lockstep`).
+* realtime traces (the commands do not answer Syncs, or `mode="realtime"`): on each
+  recorded ValveCommand, which marks when the board ticked (its 10 Hz timer), after
+  the encoder frames recorded before it, with the last of them moved to the next tick
+  where a board short of CPU read them late (`hil.replay.realtime`).
+
+The last ValveCommand of a run is the firmware's safe state (all valves
+de-energised) sent at SIGTERM; it answers no Sync and is checked as such: all zero,
+Tick = the core's next tick number. Every recorded ValveCommand is compared in full
+(valves, Tick, alive counter continuity, E2E CRC). WspStatus and WspCreep are
+compared too and reported, but only the valve command frames decide the result
+(`strict=True` makes status and creep count as well).
+
+Modules: `frames` (layout from the DBC, the encoder checks, the mode), `ticks` (one
+core tick and its comparison), `lockstep`, `realtime`, `result` (the records),
+`text` (terminal output), `replayer` (`Replayer`, `replay_file`).
+"""
+
+from hil.replay.realtime import REALIGN_BACKTRACK, REALIGN_MAX_FRAMES
+from hil.replay.replayer import Replayer, make_calibration, replay_file
+from hil.replay.result import Divergence, ReplayResult, TickInputs
+from hil.replay.text import format_divergence, format_status_mismatch, format_summary
+
+__all__ = [
+    "REALIGN_BACKTRACK",
+    "REALIGN_MAX_FRAMES",
+    "Divergence",
+    "ReplayResult",
+    "Replayer",
+    "TickInputs",
+    "format_divergence",
+    "format_status_mismatch",
+    "format_summary",
+    "make_calibration",
+    "replay_file",
+]
