@@ -24,6 +24,9 @@ from can_dbc.raw import RawField, message_length, raw_field, unsigned_field
 from can_dbc.scaling import fixed_to_raw
 from can_dbc.topology import N_BOGIES, N_WHEELSETS
 
+_new = tuple.__new__
+"""Builds a NamedTuple from a tuple without its Python-level ``__new__`` (3x faster)."""
+
 VALVES = "ValveCommand"
 STATUS = "WspStatus"
 CREEP = "WspCreep"
@@ -65,7 +68,9 @@ class BoardFrames:
         self.valve_length = message_length(VALVES, db)
         self.status_length = message_length(STATUS, db)
         self.creep_length = message_length(CREEP, db)
-        self._valve_fields = [unsigned_field(VALVES, n, db) for n in self.valve_names]
+        self._valve_fields = [
+            (f.start, f.mask) for f in (unsigned_field(VALVES, n, db) for n in self.valve_names)
+        ]
         self._vc_tick = unsigned_field(VALVES, "Tick", db)
         self._vc_counter = unsigned_field(VALVES, "AliveCounter", db)
         self._st_vest = unsigned_field(STATUS, "VEst", db)
@@ -74,7 +79,10 @@ class BoardFrames:
         self._st_tick = unsigned_field(STATUS, "Tick", db)
         self._creep_fields: list[RawField] = [raw_field(CREEP, n, db) for n in self.creep_names]
         self._vest = fixed_to_raw(STATUS, "VEst", frac_bits, db)
-        self._creep = [fixed_to_raw(CREEP, n, frac_bits, db) for n in self.creep_names]
+        creeps = [fixed_to_raw(CREEP, n, frac_bits, db) for n in self.creep_names]
+        if not all(c.same_as(creeps[0]) for c in creeps):  # pragma: no cover - a DBC edit
+            raise ValueError(f"{CREEP}: every CreepN must have the same factor and range")
+        self._creep = creeps[0]
         codec = Codec(db) if db is not None else shared_codec()
         data_id = codec.data_id(VALVES)
         if data_id is None:  # pragma: no cover - a DBC edit gone wrong
@@ -91,11 +99,11 @@ class BoardFrames:
 
     def status_raw(self, v_est: int, modes: Sequence[int], faults: int) -> StatusRaw:
         """``v_est`` in the core's fixed point; ``faults`` the core's whole bit field."""
-        return StatusRaw(self._vest(v_est), tuple(modes), faults & self._st_faults.mask)
+        return _new(StatusRaw, (self._vest(v_est), tuple(modes), faults & self._st_faults.mask))
 
     def creep_raw(self, creep: Sequence[int]) -> tuple[int, ...]:
         """Creep per wheelset in the core's fixed point (1.0 = locked)."""
-        return tuple(enc(c) for enc, c in zip(self._creep, creep, strict=True))
+        return self._creep.many(creep)
 
     def tick_raw(self, tick: int) -> int:
         """A tick number as the Tick signals carry it (wrapping)."""
@@ -120,10 +128,14 @@ class BoardFrames:
     def read_valves(self, data: bytes | bytearray) -> ValveFields:
         v = int.from_bytes(data, "little")
         bits = 0
-        for i, (start, mask, _n, _s) in enumerate(self._valve_fields):
+        for i, (start, mask) in enumerate(self._valve_fields):
             bits |= ((v >> start) & mask) << i
         t, c = self._vc_tick, self._vc_counter
-        return ValveFields(bits, (v >> t.start) & t.mask, (v >> c.start) & c.mask)
+        return _new(ValveFields, (bits, (v >> t.start) & t.mask, (v >> c.start) & c.mask))
+
+    def read_valve_tick(self, data: bytes | bytearray) -> int:
+        """Only the Tick of a ValveCommand payload."""
+        return self._vc_tick.read(data)
 
     def valve_crc_ok(self, data: bytes | bytearray) -> bool:
         """The E2E CRC in byte 0 of a ValveCommand payload is right."""
@@ -131,12 +143,15 @@ class BoardFrames:
 
     def read_status(self, data: bytes | bytearray) -> StatusRaw:
         v = int.from_bytes(data, "little")
-        return StatusRaw(
-            self._st_vest.of(v),
-            tuple((v >> f.start) & f.mask for f in self._st_modes),
-            self._st_faults.of(v),
-        )
+        modes = tuple([(v >> f.start) & f.mask for f in self._st_modes])
+        return _new(StatusRaw, (self._st_vest.of(v), modes, self._st_faults.of(v)))
 
     def read_creep(self, data: bytes | bytearray) -> tuple[int, ...]:
         v = int.from_bytes(data, "little")
-        return tuple(f.of(v) for f in self._creep_fields)
+        out = []
+        for start, mask, length, signed in self._creep_fields:
+            x = (v >> start) & mask
+            if signed and x >> (length - 1):
+                x -= 1 << length
+            out.append(x)
+        return tuple(out)

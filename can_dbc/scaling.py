@@ -12,6 +12,7 @@ C port: ``raw = clamp(round_half_even((x * num - bias) / den))``.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from fractions import Fraction
 from math import gcd
@@ -19,6 +20,9 @@ from math import gcd
 from cantools.database.can import Database
 
 from can_dbc.raw import message, raw_field
+
+_FLOAT_EXACT = 1 << 53
+"""Below this, an int is a double exactly and ``n / den`` (``den`` a power of two) too."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -33,15 +37,44 @@ class FixedToRaw:
     hi: int
 
     def __call__(self, x: int) -> int:
-        q, r = divmod(x * self.num - self.bias, self.den)
-        twice = 2 * r
-        if twice > self.den or (twice == self.den and q & 1):
-            q += 1
+        n = x * self.num - self.bias
+        den = self.den
+        if not den & (den - 1) and -_FLOAT_EXACT < n < _FLOAT_EXACT:
+            q = round(n / den)  # exact: a dyadic quotient of a double; round is half-even
+        else:
+            q, r = divmod(n, den)
+            if 2 * r > den or (2 * r == den and q & 1):
+                q += 1
         if q < self.lo:
             return self.lo
         if q > self.hi:
             return self.hi
         return q
+
+    def many(self, xs: Iterable[int]) -> tuple[int, ...]:
+        """``self(x)`` of every ``x``, as a tuple (the per-tick fast path)."""
+        num, bias, den, lo, hi = self.num, self.bias, self.den, self.lo, self.hi
+        if den & (den - 1):
+            return tuple(self(x) for x in xs)
+        out = []
+        for x in xs:
+            n = x * num - bias
+            if not -_FLOAT_EXACT < n < _FLOAT_EXACT:
+                out.append(self(x))
+                continue
+            q = round(n / den)
+            out.append(lo if q < lo else (hi if q > hi else q))
+        return tuple(out)
+
+    def same_as(self, other: FixedToRaw) -> bool:
+        """Scales and clamps every value alike (the name aside)."""
+        return (self.num, self.bias, self.den, self.lo, self.hi) == (
+            other.num,
+            other.bias,
+            other.den,
+            other.lo,
+            other.hi,
+        )
 
 
 def _exact(value: float | int) -> Fraction:

@@ -98,7 +98,7 @@ def check_encoders(
     reject = res.reject
     enc_ids, enc_did, enc_len = lay.enc_ids, lay.enc_data_ids, lay.enc_len
     crc = e2e_crc
-    event = EncoderEvent
+    new = tuple.__new__  # a NamedTuple without its Python-level __new__ (3x faster)
     for i, fr in enumerate(frames):
         j = enc_ids.get(fr[1])
         if j is None:
@@ -123,7 +123,9 @@ def check_encoders(
                     reject("counter_wrong_sequence")
                 continue
         last_counter[j] = counter
-        out[i] = event(j, (v >> ps) & pm, (v >> es) & em, (v >> ss) & sm, fr[5], fr[0])
+        out[i] = new(
+            EncoderEvent, (j, (v >> ps) & pm, (v >> es) & em, (v >> ss) & sm, fr[5], fr[0])
+        )
     return out
 
 
@@ -132,7 +134,7 @@ def detect_mode(frames: list[RawFrame], lay: Layout) -> str:
     latest Sync before it), else realtime (the plant sends Sync in both modes)."""
     sync_id, vc_id = lay.sync_id, lay.vc_id
     tick_of = lay.sync.tick
-    read_valves = lay.board.read_valves
+    valve_tick = lay.board.read_valve_tick
     latest = -1
     answered = total = 0
     for f in frames:
@@ -140,5 +142,5 @@ def detect_mode(frames: list[RawFrame], lay: Layout) -> str:
             latest = tick_of(f[2])
         elif f[1] == vc_id and len(f[2]) == lay.vc_len and latest >= 0:
             total += 1
-            answered += read_valves(f[2]).tick == latest
+            answered += valve_tick(f[2]) == latest
     return "lockstep" if total and answered >= LOCKSTEP_ANSWERED * (total - 1) else "realtime"

@@ -13,6 +13,9 @@ from hil.replay.frames import EncoderEvent, Layout
 from hil.replay.result import Divergence, ReplayResult, TickInputs, valve_modes
 from hil.trace import RawFrame
 
+_new = tuple.__new__
+"""Builds a NamedTuple from a tuple without its Python-level ``__new__`` (3x faster)."""
+
 
 class TickOutcome(NamedTuple):
     """What the core gave on one tick, as the board would have put it on the wire."""
@@ -51,19 +54,25 @@ def run_tick(
     where = [0] * N_WHEELSETS
     for ev in fed:
         where[ev.wheelset] = ev.where
-    inputs = TickInputs(
-        tuple(inp.pulse_count),
-        tuple(inp.edge_time_us),
-        tuple(inp.sample_time_us),
-        tuple(inp.valid),
-        tuple(where),
+    inputs = _new(
+        TickInputs,
+        (
+            tuple(inp.pulse_count),
+            tuple(inp.edge_time_us),
+            tuple(inp.sample_time_us),
+            tuple(inp.valid),
+            tuple(where),
+        ),
     )
-    return TickOutcome(
-        frames.tick_raw(out.tick),
-        bits,
-        inputs,
-        frames.status_raw(out.v_est, modes, out.faults),
-        frames.creep_raw(out.creep),
+    return _new(
+        TickOutcome,
+        (
+            frames.tick_raw(out.tick),
+            bits,
+            inputs,
+            frames.status_raw(out.v_est, modes, out.faults),
+            frames.creep_raw(out.creep),
+        ),
     )
 
 
