@@ -8,6 +8,7 @@ groups by sender and receiver; ``topology`` the wheelset and bogie counts and th
 
 from can_dbc._db import DBC_PATH, load_database, shared_database
 from can_dbc.codec import (
+    CRC_BYTE,
     AliveCounterChecker,
     BogieMode,
     Codec,
@@ -32,6 +33,7 @@ from can_dbc.raw import LayoutError, RawField, SyncReader, message_length, raw_f
 from can_dbc.topology import ENCODER_MESSAGES, N_BOGIES, N_WHEELSETS, SYNC_PERIOD_S
 
 __all__ = [
+    "CRC_BYTE",
     "DBC_PATH",
     "ENCODER_MESSAGES",
     "N_BOGIES",

@@ -48,6 +48,8 @@ COUNTER_SIGNAL = "AliveCounter"
 """Name of the E2E alive counter signal (byte 1, bits 0..3) in every protected message."""
 COUNTER_MODULO = 16
 """The alive counter counts 0..15 and wraps to 0."""
+CRC_BYTE = 0
+"""Index of the payload byte that holds the E2E CRC (the rest of the payload is covered)."""
 
 SignalValue = int | float
 SignalDict = dict[str, SignalValue]
@@ -374,7 +376,7 @@ def shared_codec() -> Codec:
 
 def e2e_ok(payload: bytes | bytearray | memoryview, data_id: int) -> bool:
     """True if byte 0 of ``payload`` is its E2E Profile 2 CRC (``e2e_crc``)."""
-    return e2e_crc(payload, data_id) == payload[0]
+    return e2e_crc(payload, data_id) == payload[CRC_BYTE]
 
 
 # --------------------------------------------------------------------------- alive counter

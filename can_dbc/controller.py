@@ -19,7 +19,7 @@ from typing import NamedTuple
 
 from cantools.database.can import Database
 
-from can_dbc.codec import Codec, e2e_crc, shared_codec
+from can_dbc.codec import Codec, e2e_ok, shared_codec
 from can_dbc.raw import RawField, message_length, raw_field, unsigned_field
 from can_dbc.scaling import fixed_to_raw
 from can_dbc.topology import N_BOGIES, N_WHEELSETS
@@ -139,7 +139,7 @@ class BoardFrames:
 
     def valve_crc_ok(self, data: bytes | bytearray) -> bool:
         """The E2E CRC in byte 0 of a ValveCommand payload is right."""
-        return e2e_crc(data, self.valve_data_id) == data[0]
+        return e2e_ok(data, self.valve_data_id)
 
     def read_status(self, data: bytes | bytearray) -> StatusRaw:
         v = int.from_bytes(data, "little")

@@ -30,6 +30,7 @@ from typing import Any
 import can
 
 from can_dbc import (
+    CRC_BYTE,
     ENCODER_MESSAGES,
     N_WHEELSETS,
     WSP_BOARD,
@@ -87,7 +88,7 @@ class FloodGenerator:
                 counter=r.randrange(16),
             )  # fmt: skip
             data = bytearray(msg.data)
-            data[0] ^= r.randrange(1, 256)
+            data[CRC_BYTE] ^= r.randrange(1, 256)
             return can.Message(arbitration_id=msg.arbitration_id, data=bytes(data),
                                is_extended_id=False)  # fmt: skip
         if kind == "unknown_id":
@@ -193,7 +194,7 @@ class Gateway:
                 self._note_onset(f)
                 buf = bytearray(msg.data)
                 if buf:
-                    buf[0] ^= 1 << self.rng.randrange(8)
+                    buf[CRC_BYTE] ^= 1 << self.rng.randrange(8)
                     msg = can.Message(
                         arbitration_id=msg.arbitration_id,
                         data=bytes(buf),

@@ -18,7 +18,7 @@ from can_dbc import (
     Codec,
     LayoutError,
     SyncReader,
-    e2e_crc,
+    e2e_ok,
     message_length,
     raw_field,
 )
@@ -97,7 +97,7 @@ def check_encoders(
     last_counter = [-1] * N_WHEELSETS
     reject = res.reject
     enc_ids, enc_did, enc_len = lay.enc_ids, lay.enc_data_ids, lay.enc_len
-    crc = e2e_crc
+    crc_ok = e2e_ok
     new = tuple.__new__  # a NamedTuple without its Python-level __new__ (3x faster)
     for i, fr in enumerate(frames):
         j = enc_ids.get(fr[1])
@@ -107,7 +107,7 @@ def check_encoders(
         if fr[3] or len(data) != enc_len:
             reject(malformed(fr))
             continue
-        if crc(data, enc_did[j]) != data[0]:
+        if not crc_ok(data, enc_did[j]):
             reject("CrcError")
             continue
         v = int.from_bytes(data, "little")

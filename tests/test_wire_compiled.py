@@ -1,0 +1,117 @@
+"""What can_dbc compiles from the DBC for the processes: the board's status and creep
+scaling, the message groups by node, the board's acceptance filters.
+
+Expected values are worked out here from the DBC's numbers (VEst factor 0.001 m/s,
+Creep factor 0.002, their ranges), in exact fractions, not taken from the code."""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from can_dbc import (
+    ENCODER_MESSAGES,
+    PLANT,
+    RECORDER,
+    WSP_BOARD,
+    BoardFrames,
+    Codec,
+    protected,
+    received_by,
+    sent_by,
+)
+from can_dbc.scaling import fixed_to_raw
+from firmware.process import board_filters
+
+Q16 = 1 << 16
+BOARD = BoardFrames(16)
+
+
+def _half_even(x: Fraction) -> int:
+    return round(x)  # Fraction.__round__ is exact, ties to even
+
+
+def vest_expected(x: int) -> int:
+    # VEst: 16-bit unsigned, 0.001 m/s per bit, [0, 65.535] m/s
+    return min(65535, max(0, _half_even(Fraction(x, Q16) / Fraction(1, 1000))))
+
+
+def creep_expected(x: int) -> int:
+    # CreepN: 10-bit signed, 0.002 per bit, [-1.024, 1.022]
+    return min(511, max(-512, _half_even(Fraction(x, Q16) / Fraction(2, 1000))))
+
+
+@pytest.mark.parametrize(
+    ("q16", "raw"),
+    [
+        (10 * Q16, 10000),  # 10 m/s
+        (Q16 // 2, 500),  # 0.5 m/s
+        (-1, 0),  # below the range
+        (70 * Q16, 65535),  # above 65.535 m/s
+        (1, 0),  # 1/65536 m/s = 0.015 mm/s rounds to 0
+        (33, 1),  # 0.5035 mm/s rounds up
+    ],
+)
+def test_vest_scaling_at_hand_worked_points(q16: int, raw: int) -> None:
+    assert BOARD.status_raw(q16, (0, 0, 0), 0).v_est == raw
+
+
+@pytest.mark.parametrize(
+    ("q16", "raw"),
+    [
+        (Q16, 500),  # locked wheel: 1.0 / 0.002
+        (8192, 62),  # 0.125 / 0.002 = 62.5: a tie, to even
+        (3 * 8192, 188),  # 0.375 / 0.002 = 187.5: a tie, to even
+        (2 * Q16, 511),  # clamped at 1.022
+        (-2 * Q16, -512),  # clamped at -1.024
+        (-8192, -62),
+    ],
+)
+def test_creep_scaling_at_hand_worked_points(q16: int, raw: int) -> None:
+    assert BOARD.creep_raw([q16] * 6) == (raw,) * 6
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.integers(-(1 << 31), (1 << 31) - 1))
+def test_scaling_is_the_exact_dbc_rule(x: int) -> None:
+    assert BOARD.status_raw(x, (0, 0, 0), 0).v_est == vest_expected(x)
+    assert BOARD.creep_raw([x] * 6) == (creep_expected(x),) * 6
+    # the slow exact path gives the same as the fast one
+    enc = fixed_to_raw("WspCreep", "Creep3", 16)
+    assert enc(x) == creep_expected(x)
+
+
+def test_the_encoded_status_decodes_to_the_physical_value() -> None:
+    codec = Codec()
+    status = BOARD.status_raw(int(12.345 * Q16), [1, 2, 3], 0x1_0007)
+    data = codec.encode("WspStatus", BOARD.status_signals(status, 70000), scaling=False)
+    _, sig = codec.decode(codec.frame_id("WspStatus"), data)
+    assert sig["VEst"] == pytest.approx(12.345, abs=0.001)
+    assert (sig["Mode1"], sig["Mode2"], sig["Mode3"]) == (1, 2, 3)
+    assert sig["Faults"] == 7  # bits 16.. name the wheelset, not sent
+    assert sig["Tick"] == 70000 - 65536
+
+
+def test_message_groups_by_node() -> None:
+    # the DBC: the plant sends Sync, the encoders and the truth; the board the rest
+    assert sent_by(WSP_BOARD) == ("ValveCommand", "WspStatus", "WspCreep")
+    assert received_by(WSP_BOARD) == ("Sync", *ENCODER_MESSAGES)
+    assert received_by(PLANT) == ("ValveCommand",)
+    assert sent_by(RECORDER) == ()
+    everything = Codec().message_names
+    assert set(received_by(RECORDER)) == set(everything)
+    assert set(sent_by(PLANT)) | set(sent_by(WSP_BOARD)) == set(everything)
+    assert set(protected()) == {"ValveCommand", *ENCODER_MESSAGES}
+    assert ENCODER_MESSAGES == tuple(f"EncoderReading{j}" for j in range(1, 7))
+    with pytest.raises(ValueError, match="no node 'GATEWAY'"):
+        sent_by("GATEWAY")
+
+
+def test_board_filters_pass_what_the_board_receives() -> None:
+    # ids from the DBC's BO_ lines: Sync 0x010, EncoderReading1..6 0x101..0x106
+    ids = [f["can_id"] for f in board_filters()]
+    assert ids == [0x010, 0x101, 0x102, 0x103, 0x104, 0x105, 0x106]
+    assert all(f["can_mask"] == 0x7FF and not f["extended"] for f in board_filters())
