@@ -12,13 +12,14 @@ from __future__ import annotations
 from typing import NamedTuple
 
 from can_dbc import (
+    CRC_BYTE,
     ENCODER_MESSAGES,
     N_WHEELSETS,
     BoardFrames,
     Codec,
     LayoutError,
     SyncReader,
-    e2e_ok,
+    e2e_crc,
     message_length,
     raw_field,
 )
@@ -97,7 +98,7 @@ def check_encoders(
     last_counter = [-1] * N_WHEELSETS
     reject = res.reject
     enc_ids, enc_did, enc_len = lay.enc_ids, lay.enc_data_ids, lay.enc_len
-    crc_ok = e2e_ok
+    crc, crc_at = e2e_crc, CRC_BYTE
     new = tuple.__new__  # a NamedTuple without its Python-level __new__ (3x faster)
     for i, fr in enumerate(frames):
         j = enc_ids.get(fr[1])
@@ -107,7 +108,7 @@ def check_encoders(
         if fr[3] or len(data) != enc_len:
             reject(malformed(fr))
             continue
-        if not crc_ok(data, enc_did[j]):
+        if crc(data, enc_did[j]) != data[crc_at]:  # e2e_ok without a second call
             reject("CrcError")
             continue
         v = int.from_bytes(data, "little")
