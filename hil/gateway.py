@@ -29,15 +29,26 @@ from typing import Any
 
 import can
 
-from can_dbc import Codec
+from can_dbc import (
+    CRC_BYTE,
+    ENCODER_MESSAGES,
+    N_WHEELSETS,
+    WSP_BOARD,
+    Codec,
+    SyncReader,
+    protected,
+    received_by,
+    sent_by,
+)
 from can_dbc.bus import BusIO, enlarge_receive_buffer
 from hil.faults import Fault, FaultSet, FaultSpecError, parse_spec
 
-TICK_S = 0.1
-ENCODER_NAMES = tuple(f"EncoderReading{j + 1}" for j in range(6))
-TO_FW_NAMES = ("Sync", *ENCODER_NAMES)
-TO_PLANT_NAMES = ("ValveCommand", "WspStatus", "WspCreep")
-E2E_NAMES = (*ENCODER_NAMES, "ValveCommand")
+TO_FW_NAMES = received_by(WSP_BOARD)
+"""Forwarded from the plant's bus to the firmware's: what the board receives."""
+TO_PLANT_NAMES = sent_by(WSP_BOARD)
+"""Forwarded from the firmware's bus to the plant's (and its recorder): what the board sends."""
+E2E_NAMES = protected()
+"""The frames loss, bursts, duplication and CRC faults act on: the E2E-protected ones."""
 
 
 def _filters(codec: Codec, names: tuple[str, ...]) -> list[dict[str, Any]]:
@@ -52,7 +63,7 @@ class FloodGenerator:
     def __init__(self, codec: Codec, rng: random.Random) -> None:
         self.rng = rng
         self.codec = codec
-        self.encoder_ids = [codec.frame_id(n) for n in ENCODER_NAMES]
+        self.encoder_ids = [codec.frame_id(n) for n in ENCODER_MESSAGES]
         self.sync_id = codec.frame_id("Sync")
         self.known = {codec.frame_id(n) for n in codec.message_names}
         self.unknown = [i for i in range(0x7FF) if i not in self.known]
@@ -68,16 +79,16 @@ class FloodGenerator:
             return can.Message(arbitration_id=aid, data=r.randbytes(n), is_extended_id=False)
         if kind == "bad_crc":
             # A well-formed reading with random fields, its CRC byte made wrong.
-            j = r.randrange(6)
+            j = r.randrange(N_WHEELSETS)
             msg = self.codec.make_message(
-                ENCODER_NAMES[j],
+                ENCODER_MESSAGES[j],
                 {"PulseCount": r.randrange(4096), "EdgeTime": r.randrange(1 << 20),
                  "SampleTime": r.randrange(1 << 20)},
                 scaling=False,
                 counter=r.randrange(16),
             )  # fmt: skip
             data = bytearray(msg.data)
-            data[0] ^= r.randrange(1, 256)
+            data[CRC_BYTE] ^= r.randrange(1, 256)
             return can.Message(arbitration_id=msg.arbitration_id, data=bytes(data),
                                is_extended_id=False)  # fmt: skip
         if kind == "unknown_id":
@@ -117,7 +128,8 @@ class Gateway:
         self.faults = faults.gateway
         self.rng = random.Random(seed)
         self.codec = Codec()
-        self.sync_id = self.codec.frame_id("Sync")
+        self.sync = SyncReader(self.codec.db)
+        self.sync_id = self.sync.frame_id
         self.e2e_ids = {self.codec.frame_id(n) for n in E2E_NAMES}
         self.t = 0.0  # plant time from the latest Sync
         self.queue: list[tuple[float, int, BusIO, can.Message]] = []
@@ -148,9 +160,9 @@ class Gateway:
     def process(self, msg: can.Message, to_fw: bool) -> None:
         """One frame received on one side: forward it (or not) to the other."""
         if to_fw and msg.arbitration_id == self.sync_id and not msg.is_extended_id:
-            data = bytes(msg.data)
-            if len(data) >= 6:  # Sync: Tick (16 bit), SimTime (32 bit, ms)
-                self.t = int.from_bytes(data[2:6], "little") / 1000.0
+            t = self.sync.sim_time_s(msg.data)
+            if t is not None:
+                self.t = t
         dest = self.fw_bus if to_fw else self.plant_bus
         e2e = msg.arbitration_id in self.e2e_ids and not msg.is_extended_id
         delay_s = 0.0
@@ -182,7 +194,7 @@ class Gateway:
                 self._note_onset(f)
                 buf = bytearray(msg.data)
                 if buf:
-                    buf[0] ^= 1 << self.rng.randrange(8)
+                    buf[CRC_BYTE] ^= 1 << self.rng.randrange(8)
                     msg = can.Message(
                         arbitration_id=msg.arbitration_id,
                         data=bytes(buf),
