@@ -37,6 +37,7 @@ import can
 
 from can_dbc import (
     ENCODER_MESSAGES,
+    SYNC_PERIOD_S,
     WSP_BOARD,
     AliveCounterChecker,
     BoardFrames,
@@ -164,7 +165,7 @@ class FirmwareNode:
     def run_lockstep(self) -> None:
         while not self.stop:
             msg = self._recv(0.1)
-            while msg is not None:  # then whatever else is queued, without waiting
+            while msg is not None and not self.stop:  # then what is queued, without waiting
                 tick_no = self.handle(msg)
                 if tick_no is not None:
                     self.tick(tick_no)
@@ -248,6 +249,14 @@ def main(argv: list[str] | None = None) -> int:
             import dataclasses
 
             cal = dataclasses.replace(cal, pulses_per_rev=args.pulses_per_rev)
+        if args.mode == "lockstep" and abs(cal.tick_period_s - SYNC_PERIOD_S) > 1e-9:
+            raise CalibrationError(
+                args.calibration or "the default calibration",
+                "timing.tick_period_s",
+                f"is {cal.tick_period_s} s, but lockstep ticks on every Sync "
+                f"({SYNC_PERIOD_S} s, the cycle time of Sync in wsp.dbc)",
+                f"use {SYNC_PERIOD_S} s in lockstep, or run --mode realtime",
+            )
         bus = open_bus(args, can_filters=board_filters())
         enlarge_receive_buffer(bus)
     except (CalibrationError, BusOpenError) as exc:
