@@ -36,80 +36,41 @@ Kinds, their keys (default) and who injects them:
 - ``kill:at=S[,restart=R]``  the firmware process is SIGKILLed at S and started again R s
   later (hil_run)
 
-A bad spec raises FaultSpecError (a ValueError: `wsp` prints it as one `error:` line)
-naming the fault, the key and what is allowed.
+The grammar's parser, the Fault record and the encoder kinds' keys are
+plant_sim.faultspec's (the plant process parses its own ``--encoder-fault``); the
+gateway's and the runner's kinds and keys are declared here. A bad spec raises
+FaultSpecError (a ValueError: `wsp` prints it as one `error:` line) naming the fault,
+the key and what is allowed.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
+from collections.abc import Collection
+from dataclasses import dataclass
 
-GATEWAY_KINDS = ("loss", "burst", "delay", "dup", "crc", "silence", "flood")
-PLANT_KINDS = ("stuck", "dead", "radius")
-RUNNER_KINDS = ("kill",)
+from plant_sim.faultspec import ENCODER_KINDS, Fault, FaultSpecError, Key
+from plant_sim.faultspec import parse_fault as _parse_fault
 
-# kind -> {key: (required, low, high, integer)}
-_KEYS: dict[str, dict[str, tuple[bool, float, float, bool]]] = {
-    "loss": {"p": (True, 0.0, 1.0, False), "at": (False, 0.0, 1e5, False),
-             "len": (False, 0.0, 1e5, False)},
-    "burst": {"start": (True, 0.0, 1e5, False), "len": (True, 0.0, 1e5, False),
-              "every": (False, 0.01, 1e5, False)},
-    "delay": {"ms": (True, 0.0, 10_000.0, False)},
-    "dup": {"p": (True, 0.0, 1.0, False)},
-    "crc": {"p": (True, 0.0, 1.0, False)},
-    "silence": {"at": (True, 0.0, 1e5, False), "len": (True, 0.0, 1e5, False)},
-    "flood": {"rate": (True, 1.0, 100_000.0, False), "at": (False, 0.0, 1e5, False),
-              "len": (False, 0.0, 1e5, False)},
-    "stuck": {"wheel": (True, 1, 6, True), "at": (True, 0.0, 1e5, False)},
-    "dead": {"wheel": (True, 1, 6, True), "at": (True, 0.0, 1e5, False)},
-    "radius": {"wheel": (True, 1, 6, True), "scale": (True, 0.5, 2.0, False),
-               "at": (False, 0.0, 1e5, False)},
-    "kill": {"at": (True, 0.0, 1e5, False), "restart": (False, 0.0, 1e5, False)},
+__all__ = ["Fault", "FaultSet", "FaultSpecError", "parse_fault", "parse_spec", "plant_args"]
+
+_TIME = Key(False, 0.0, 1e5)  # an optional time or duration [s]
+_P = Key(True, 0.0, 1.0)  # a probability
+
+GATEWAY_KINDS: dict[str, dict[str, Key]] = {
+    "loss": {"p": _P, "at": _TIME, "len": _TIME},
+    "burst": {"start": Key(True, 0.0, 1e5), "len": Key(True, 0.0, 1e5),
+              "every": Key(False, 0.01, 1e5)},
+    "delay": {"ms": Key(True, 0.0, 10_000.0)},
+    "dup": {"p": _P},
+    "crc": {"p": _P},
+    "silence": {"at": Key(True, 0.0, 1e5), "len": Key(True, 0.0, 1e5)},
+    "flood": {"rate": Key(True, 1.0, 100_000.0), "at": _TIME, "len": _TIME},
 }  # fmt: skip
-_DIR_KINDS = ("loss", "burst", "delay", "dup", "crc")
-DIRECTIONS = ("both", "fw", "plant")
-
-
-class FaultSpecError(ValueError):
-    """A --fault SPEC that cannot be used."""
-
-
-@dataclass(frozen=True)
-class Fault:
-    kind: str
-    params: dict[str, float] = field(default_factory=dict)
-    direction: str = "both"
-    text: str = ""
-
-    def get(self, key: str, default: float = math.nan) -> float:
-        return self.params.get(key, default)
-
-    @property
-    def onset_s(self) -> float | None:
-        """Plant time the fault starts (None: from the start / not timed)."""
-        for key in ("at", "start"):
-            if key in self.params:
-                return self.params[key]
-        return None
-
-    @property
-    def wheel(self) -> int | None:
-        """0-based wheelset index of an encoder fault."""
-        return int(self.params["wheel"]) - 1 if "wheel" in self.params else None
-
-    def active(self, t: float) -> bool:
-        """Whether a timed window fault (burst, silence, loss/flood with at/len) is on at t."""
-        if self.kind == "burst":
-            start, length = self.params["start"], self.params["len"]
-            if t < start:
-                return False
-            every = self.params.get("every")
-            dt = (t - start) % every if every else t - start
-            return dt < length
-        at = self.params.get("at", 0.0)
-        length = self.params.get("len", math.inf)
-        return at <= t < at + length
+RUNNER_KINDS: dict[str, dict[str, Key]] = {
+    "kill": {"at": Key(True, 0.0, 1e5), "restart": _TIME},
+}
+KINDS = {**GATEWAY_KINDS, **ENCODER_KINDS, **RUNNER_KINDS}
+DIR_KINDS = ("loss", "burst", "delay", "dup", "crc")  # kinds that take dir=both|fw|plant
 
 
 @dataclass(frozen=True)
@@ -117,7 +78,7 @@ class FaultSet:
     faults: tuple[Fault, ...]
     text: str
 
-    def of(self, kinds: tuple[str, ...]) -> list[Fault]:
+    def of(self, kinds: Collection[str]) -> list[Fault]:
         return [f for f in self.faults if f.kind in kinds]
 
     @property
@@ -126,7 +87,7 @@ class FaultSet:
 
     @property
     def plant(self) -> list[Fault]:
-        return self.of(PLANT_KINDS)
+        return self.of(ENCODER_KINDS)
 
     @property
     def kill(self) -> Fault | None:
@@ -134,57 +95,9 @@ class FaultSet:
         return k[0] if k else None
 
 
-def _number(kind: str, key: str, raw: str) -> float:
-    try:
-        x = float(raw)
-    except ValueError:
-        raise FaultSpecError(f"fault '{kind}': {key}={raw!r} is not a number") from None
-    if not math.isfinite(x):
-        raise FaultSpecError(f"fault '{kind}': {key}={raw!r} must be finite")
-    return x
-
-
 def parse_fault(text: str) -> Fault:
-    """One FAULT (see the module doc)."""
-    text = text.strip()
-    if not text:
-        raise FaultSpecError("empty fault spec; e.g. loss:p=0.2 (see `wsp hil --help`)")
-    kind, _, rest = text.partition(":")
-    kind = kind.strip().lower()
-    if kind not in _KEYS:
-        raise FaultSpecError(f"unknown fault kind {kind!r}; use one of {', '.join(_KEYS)}")
-    allowed = _KEYS[kind]
-    params: dict[str, float] = {}
-    direction = "both"
-    for item in filter(None, (s.strip() for s in rest.split(","))):
-        key, eq, raw = item.partition("=")
-        key = key.strip().lower()
-        if not eq:
-            raise FaultSpecError(f"fault '{kind}': {item!r} is not key=value")
-        if key == "dir" and kind in _DIR_KINDS:
-            if raw.strip() not in DIRECTIONS:
-                raise FaultSpecError(f"fault '{kind}': dir must be one of {DIRECTIONS}")
-            direction = raw.strip()
-            continue
-        if key not in allowed:
-            keys = list(allowed) + (["dir"] if kind in _DIR_KINDS else [])
-            raise FaultSpecError(f"fault '{kind}': unknown key {key!r}; allowed: {keys}")
-        if key in params:
-            raise FaultSpecError(f"fault '{kind}': {key} given twice")
-        _, lo, hi, integer = allowed[key]
-        x = _number(kind, key, raw.strip())
-        if integer and x != int(x):
-            raise FaultSpecError(f"fault '{kind}': {key} must be an integer, got {raw}")
-        if not lo <= x <= hi:
-            raise FaultSpecError(f"fault '{kind}': {key}={raw} out of range {lo:g}..{hi:g}")
-        params[key] = x
-    missing = [k for k, (req, *_) in allowed.items() if req and k not in params]
-    if missing:
-        example = ",".join(f"{k}=..." for k, (req, *_) in allowed.items() if req)
-        raise FaultSpecError(
-            f"fault '{kind}': missing {', '.join(missing)} (write {kind}:{example})"
-        )
-    return Fault(kind, params, direction, text)
+    """One FAULT of any kind (see the module doc)."""
+    return _parse_fault(text, KINDS, DIR_KINDS)
 
 
 def parse_spec(spec: str) -> FaultSet:
@@ -192,7 +105,7 @@ def parse_spec(spec: str) -> FaultSet:
     faults = tuple(parse_fault(part) for part in spec.split("+"))
     if len([f for f in faults if f.kind == "kill"]) > 1:
         raise FaultSpecError("at most one kill fault per run")
-    wheels = [f.wheel for f in faults if f.kind in PLANT_KINDS]
+    wheels = [f.wheel for f in faults if f.kind in ENCODER_KINDS]
     if len(wheels) != len(set(wheels)):
         raise FaultSpecError("at most one encoder fault (stuck/dead/radius) per wheel")
     return FaultSet(faults, spec)

@@ -40,41 +40,73 @@ def friction_coefficient(p: PolachSet, slip_velocity_mps: float) -> float:
     return p.mu0 * ((1.0 - p.a) * math.exp(-p.b_s_per_m * slip_velocity_mps) + p.a)
 
 
+class CreepLaw:
+    """Eq (6)-(9) for one Polach set on one contact patch: force and slope along creep.
+
+    `wheels` wheels share the patch's load (a wheelset is two), so `force` is the
+    force of all of them [N], positive when braking, odd in creep; `slope` is its
+    derivative with respect to creep [N per unit creep], even in creep (mu depends on
+    creep through w = |s| v, eq 9). The wheelset integrator calls `force` at every
+    Newton iterate and `slope` only when a Newton step is needed, so the two are
+    separate and each repeats the few shared terms rather than caching them.
+    """
+
+    __slots__ = ("mu0", "a", "b_s_per_m", "k_a", "k_s", "stiffness_n", "wheel_load_n", "_c")
+
+    def __init__(self, p: PolachSet, patch: ContactPatch, wheels: int = 1) -> None:
+        self.mu0 = p.mu0
+        self.a = p.a
+        self.b_s_per_m = p.b_s_per_m
+        self.k_a = p.k_a
+        self.k_s = p.k_s
+        self.stiffness_n = patch.stiffness_n
+        self.wheel_load_n = patch.wheel_load_n
+        self._c = _TWO_OVER_PI * patch.wheel_load_n * wheels  # eq (6) prefactor, all wheels
+
+    def force(self, creep: float, speed_mps: float) -> float:
+        """Eq (6): F = (2/pi) N mu [kA eps / (1 + (kA eps)^2) + atan(kS eps)], each wheel."""
+        mu0 = self.mu0
+        a = self.a
+        s = creep if creep >= 0.0 else -creep
+        mu = mu0 * ((1.0 - a) * math.exp(-self.b_s_per_m * s * speed_mps) + a)  # eq (8), (9)
+        eps = self.stiffness_n / (self.wheel_load_n * mu) * s  # eq (7)
+        ka_eps = self.k_a * eps
+        f = self._c * mu * (ka_eps / (1.0 + ka_eps * ka_eps) + math.atan(self.k_s * eps))
+        return f if creep >= 0.0 else -f
+
+    def slope(self, creep: float, speed_mps: float) -> float:
+        """dF/ds, analytic: d/ds (mu g(eps(s, mu(s)))) with the chain rule through mu."""
+        mu0 = self.mu0
+        a = self.a
+        b = self.b_s_per_m
+        k_a = self.k_a
+        k_s = self.k_s
+        s = creep if creep >= 0.0 else -creep
+        e = math.exp(-b * s * speed_mps)
+        mu = mu0 * ((1.0 - a) * e + a)
+        dmu = -mu0 * (1.0 - a) * b * speed_mps * e  # d mu / d s
+        inv = self.stiffness_n / (self.wheel_load_n * mu)  # eps = inv * s
+        eps = inv * s
+        ka_eps = k_a * eps
+        ks_eps = k_s * eps
+        den = 1.0 + ka_eps * ka_eps
+        g = ka_eps / den + math.atan(ks_eps)
+        dg = k_a * (1.0 - ka_eps * ka_eps) / (den * den) + k_s / (1.0 + ks_eps * ks_eps)
+        # d eps / d s = inv * (1 - s dmu / mu): eps = K s / (N mu(s))
+        return self._c * (dmu * g + mu * dg * inv * (1.0 - s * dmu / mu))
+
+
 def creep_force(p: PolachSet, patch: ContactPatch, creep: float, speed_mps: float) -> float:
     """Eq (6)-(9): longitudinal force of one wheel [N], odd in creep."""
-    s = abs(creep)
-    n = patch.wheel_load_n
-    mu = friction_coefficient(p, s * speed_mps)
-    eps = patch.stiffness_n * s / (n * mu)
-    ka_eps = p.k_a * eps
-    f = _TWO_OVER_PI * n * mu * (ka_eps / (1.0 + ka_eps * ka_eps) + math.atan(p.k_s * eps))
-    return f if creep >= 0.0 else -f
+    return CreepLaw(p, patch).force(creep, speed_mps)
 
 
 def creep_force_and_slope(
     p: PolachSet, patch: ContactPatch, creep: float, speed_mps: float
 ) -> tuple[float, float]:
-    """Force [N] and its derivative with respect to creep [N per unit creep].
-
-    The slope is analytic (mu depends on creep through w = |s| v), used by the
-    semi-implicit wheelset update.
-    """
-    s = abs(creep)
-    n = patch.wheel_load_n
-    k = patch.stiffness_n
-    e = math.exp(-p.b_s_per_m * s * speed_mps)
-    mu = p.mu0 * ((1.0 - p.a) * e + p.a)
-    dmu = -p.mu0 * (1.0 - p.a) * p.b_s_per_m * speed_mps * e  # d mu / d s
-    eps = k * s / (n * mu)
-    deps = (k / (n * mu)) * (1.0 - s * dmu / mu)
-    ka_eps = p.k_a * eps
-    ks_eps = p.k_s * eps
-    den = 1.0 + ka_eps * ka_eps
-    g = ka_eps / den + math.atan(ks_eps)
-    dg = p.k_a * (1.0 - ka_eps * ka_eps) / (den * den) + p.k_s / (1.0 + ks_eps * ks_eps)
-    f = _TWO_OVER_PI * n * mu * g
-    df = _TWO_OVER_PI * n * (dmu * g + mu * dg * deps)
-    return (f, df) if creep >= 0.0 else (-f, df)
+    """Force of one wheel [N] and its derivative with respect to creep [N per unit creep]."""
+    law = CreepLaw(p, patch)
+    return law.force(creep, speed_mps), law.slope(creep, speed_mps)
 
 
 def peak_force(p: PolachSet, patch: ContactPatch, speed_mps: float) -> tuple[float, float]:
@@ -83,11 +115,12 @@ def peak_force(p: PolachSet, patch: ContactPatch, speed_mps: float) -> tuple[flo
     A log-spaced scan then a golden-section refinement; the curve has one maximum
     on (0, 1] for Table 1's sets.
     """
-    best_s, best_f = 1.0, creep_force(p, patch, 1.0, speed_mps)
+    force = CreepLaw(p, patch).force
+    best_s, best_f = 1.0, force(1.0, speed_mps)
     n_scan = 240
     for i in range(n_scan + 1):
         s = 10.0 ** (-5.0 + 5.0 * i / n_scan)
-        f = creep_force(p, patch, s, speed_mps)
+        f = force(s, speed_mps)
         if f > best_f:
             best_s, best_f = s, f
     lo, hi = best_s / 10 ** (5.0 / n_scan), min(1.0, best_s * 10 ** (5.0 / n_scan))
@@ -95,12 +128,12 @@ def peak_force(p: PolachSet, patch: ContactPatch, speed_mps: float) -> tuple[flo
     for _ in range(60):
         m1 = hi - ratio * (hi - lo)
         m2 = lo + ratio * (hi - lo)
-        if creep_force(p, patch, m1, speed_mps) >= creep_force(p, patch, m2, speed_mps):
+        if force(m1, speed_mps) >= force(m2, speed_mps):
             hi = m2
         else:
             lo = m1
     s = 0.5 * (lo + hi)
-    f = creep_force(p, patch, s, speed_mps)
+    f = force(s, speed_mps)
     return (f, s) if f >= best_f else (best_f, best_s)
 
 

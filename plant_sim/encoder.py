@@ -8,11 +8,18 @@ the plant's integration: the wheel angle is integrated with the trapezoidal rule
 so within a step the angle is quadratic in time and an edge's time is the root of
 that quadratic. There is no tooth-spacing error, jitter or missing tooth: add those
 as faults, not as noise painted on a speed.
+
+Injected faults (the HIL fault campaign's stuck, dead and radius, grammar in
+plant_sim.faultspec) enter through `EncoderBank.inject`: a radius fault scales the
+angle the encoder counts, a stuck or dead one changes the latched reading.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple, Protocol
+
+from plant_sim.faultspec import ENCODER_KINDS, FaultSpecError, parse_fault
 
 COUNT_BITS = 12
 TIME_BITS = 20
@@ -32,6 +39,61 @@ def edge_time_in_step(d_theta: float, omega0: float, omega1: float, h: float) ->
         return h
     tau = 2.0 * d_theta / den
     return min(h, max(0.0, tau))
+
+
+class Reading(NamedTuple):
+    """One latched reading as the board receives it (all wrapped)."""
+
+    pulse_count: int
+    edge_time_us: int
+    sample_time_us: int
+
+
+class EncoderFault:
+    """One injected encoder fault, from its spec (e.g. ``stuck:wheel=2,at=3``).
+
+    From plant time `at_s` on: ``stuck`` freezes the whole reading (count, edge and
+    sample time); ``dead`` gives no more pulses (count and edge time frozen, sample
+    time runs); ``radius`` makes the encoder count `scale` times the wheel's angle
+    turned since then, as a wrongly calibrated wheel diameter does. Raises
+    FaultSpecError for a bad spec.
+    """
+
+    def __init__(self, spec: str) -> None:
+        f = parse_fault(spec, ENCODER_KINDS)
+        self.spec = f.text
+        self.kind = f.kind
+        self.j = int(f.params["wheel"]) - 1
+        self.at_s = f.get("at", 0.0)
+        self.scale = f.get("scale", 1.0)
+        self._frozen: Reading | None = None
+        self._base_rad: float | None = None  # wheel angle at the onset (radius)
+
+    def _on(self, t: float) -> bool:
+        return t >= self.at_s - 1e-9
+
+    def attach(self, plant: _HasEncoders) -> None:
+        """Inject this fault into the plant's encoder bank."""
+        plant.encoders.inject(self)
+
+    def angle(self, t0: float, theta0: float, theta1: float) -> tuple[float, float, float]:
+        """(theta0, theta1, rate factor) the encoder counts for a step from t0."""
+        if self.kind != "radius" or not self._on(t0):
+            return theta0, theta1, 1.0
+        if self._base_rad is None:
+            self._base_rad = theta0
+        b, sc = self._base_rad, self.scale
+        return b + (theta0 - b) * sc, b + (theta1 - b) * sc, sc
+
+    def reading(self, t: float, count: int, edge: int, sample: int) -> Reading:
+        """The reading the faulty encoder gives at plant time t instead of the true one."""
+        if self.kind == "radius" or not self._on(t):
+            return Reading(count, edge, sample)
+        if self._frozen is None:
+            self._frozen = Reading(count, edge, sample)
+        if self.kind == "stuck":
+            return self._frozen
+        return Reading(self._frozen.pulse_count, self._frozen.edge_time_us, sample)  # dead
 
 
 class EncoderBank:
@@ -56,6 +118,15 @@ class EncoderBank:
         self.pulse_count = [c % COUNT_MOD for c in count_offset]
         self.edge_time_us = [self.clock_us(j, 0.0) for j in range(n)]
         self.sample_time_us = [self.clock_us(j, 0.0) for j in range(n)]
+        self.faults: list[EncoderFault | None] = [None] * n  # injected, per encoder
+        self.faulty = False  # any fault injected: the plant calls `advance` every step
+
+    def inject(self, fault: EncoderFault) -> None:
+        """Make encoder `fault.j` faulty from `fault.at_s` on (one fault per encoder)."""
+        if self.faults[fault.j] is not None:
+            raise FaultSpecError(f"at most one encoder fault per wheel; wheel={fault.j + 1} twice")
+        self.faults[fault.j] = fault
+        self.faulty = True
 
     def clock_us(self, j: int, t: float) -> int:
         """Encoder j's clock reading at plant time t, wrapped to 20 bits."""
@@ -74,7 +145,13 @@ class EncoderBank:
         t0: float,
         h: float,
     ) -> None:
-        """Account for wheel j turning from theta0 to theta1 during [t0, t0 + h]."""
+        """Account for wheel j turning from theta0 to theta1 during [t0, t0 + h].
+
+        Without faults the plant calls this only for a step with an edge."""
+        fault = self.faults[j]
+        if fault is not None:
+            theta0, theta1, rate = fault.angle(t0, theta0, theta1)
+            omega0, omega1 = omega0 * rate, omega1 * rate
         pitch = self.pitch_rad
         k1 = int(theta1 // pitch)
         if k1 > self.pulses[j]:
@@ -90,3 +167,15 @@ class EncoderBank:
                 self.latched_pulses[j] = self.pulses[j]
                 edge_us[j] = self.clock_us(j, self.last_edge_t[j])
             self.sample_time_us[j] = self.clock_us(j, t)
+        if self.faulty:
+            for f in self.faults:
+                if f is not None:
+                    j = f.j
+                    count, edge, sample = f.reading(
+                        t, self.pulse_count[j], edge_us[j], self.sample_time_us[j]
+                    )
+                    self.pulse_count[j], edge_us[j], self.sample_time_us[j] = count, edge, sample
+
+
+class _HasEncoders(Protocol):
+    encoders: EncoderBank

@@ -7,10 +7,11 @@ valve positions (eq 10); per distributor the auxiliary reservoir air mass; the M
 pressure.
 
 Integrator, fixed step h (scenario `run.time_step_s`):
-- wheelsets: semi-implicit (linearised backward) Euler on omega, with the analytic
-  slope of the Polach force on its stable branch, because the creep dynamics are
-  stiff (time constant of a few ms at speed, far less near standstill). The block
-  brake is a friction torque: it can stop a wheel, never turn it backwards.
+- wheelsets: backward (implicit) Euler on omega, because the creep dynamics are
+  stiff (time constant of a few ms at speed, far less near standstill). Each
+  wheelset's implicit equation is solved by Newton's method inside a bracket, with
+  the Polach force and its analytic slope dF/ds from `plant_sim.adhesion.CreepLaw`.
+  The block brake is a friction torque: it can stop a wheel, never turn it backwards.
 - creep is regularised: s = (v - omega R) / max(v, v_reg), v_reg from the parameters.
 - valve lags, MBP and distributor responses: exact exponential updates.
 - air masses: explicit Euler with flows clipped so a step never carries a volume
@@ -26,15 +27,38 @@ is min(brake demand, peak adhesion at the current speed), the physical limit.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from functools import partial
+from typing import NamedTuple
 
 from plant_sim import pneumatics as pn
-from plant_sim.adhesion import PeakTable, contact_patch, peak_table
+from plant_sim.adhesion import ContactPatch, CreepLaw, PeakTable, contact_patch, peak_table
 from plant_sim.encoder import EncoderBank
-from plant_sim.params import BOGIE_OF_WHEELSET, G_MPS2, N_BOGIES, N_WHEELSETS, WagonParams
+from plant_sim.params import (
+    BOGIE_OF_WHEELSET,
+    G_MPS2,
+    N_BOGIES,
+    N_WHEELSETS,
+    PolachSet,
+    WagonParams,
+)
 from plant_sim.scenario import Scenario
 
-_TWO_OVER_PI = 2.0 / math.pi
 BAR = pn.BAR
+
+
+class _WheelsetLaw(NamedTuple):
+    """A wheelset's (two wheels') creep law on one rail condition, as the Newton solve
+    unpacks it: mu0 for the bracket, then the bound force and slope of the law."""
+
+    mu0: float
+    force: Callable[[float, float], float]
+    slope: Callable[[float, float], float]
+
+    @classmethod
+    def of(cls, p: PolachSet, patch: ContactPatch) -> _WheelsetLaw:
+        law = CreepLaw(p, patch, wheels=2)
+        return cls(p.mu0, law.force, law.slope)
 
 
 class Plant:
@@ -58,6 +82,8 @@ class Plant:
 
         # Vehicle
         self.mass = params.wagon.mass_kg
+        self._res_a_mps2 = params.resistance.a_mps2
+        self._res_c_per_m = params.resistance.c_per_m
         self.v = scenario.initial_speed_mps
         self.x = 0.0
         self.x_brake = 0.0
@@ -81,9 +107,10 @@ class Plant:
         self.v_reg = params.contact.creep_regularisation_speed_mps
         self.stretches = scenario.adhesion.stretches()
         self.polach = {c: params.polach(c) for c in ("dry", "degraded")}
+        self._laws = {c: _WheelsetLaw.of(p, self.patch) for c, p in self.polach.items()}
         # one rail condition everywhere: skip the per-wheelset track lookup
-        self._single_polach = (
-            self.polach[self.stretches[0].condition] if len(self.stretches) == 1 else None
+        self._single_law = (
+            self._laws[self.stretches[0].condition] if len(self.stretches) == 1 else None
         )
         self.peaks: dict[str, PeakTable] = {}
         if ideal:
@@ -128,8 +155,37 @@ class Plant:
         vno, vnc = params.wsp_valve.no, params.wsp_valve.nc
         self.k_no = 1.0 - math.exp(-self.h / vno.time_constant_s)
         self.k_nc = 1.0 - math.exp(-self.h / vnc.time_constant_s)
-        self.iso = run.flow_model == "iso6358"
-        self._valves = (vno, vnc)
+        # Mass flow [kg/s] through the fully open NO and NC valve: flow(p_up, p_down),
+        # absolute pressures, p_up > p_down; the law the scenario's flow model names.
+        self.valve_flow: tuple[Callable[[float, float], float], ...]
+        if run.flow_model == "iso6358":
+            self.valve_flow = tuple(
+                partial(
+                    pn.iso6358_mass_flow,
+                    v.sonic_conductance_dm3_s_bar,
+                    v.critical_pressure_ratio,
+                    temp_k=self.temp_k,
+                )
+                for v in (vno, vnc)
+            )
+        else:
+            self.valve_flow = tuple(
+                partial(
+                    pn.orifice_mass_flow,
+                    v.discharge_coefficient,
+                    v.orifice_area_mm2 * 1e-6,
+                    temp_k=self.temp_k,
+                    rho_ref=self.p_atm / self.rt,
+                )
+                for v in (vno, vnc)
+            )
+        # Reservoir recharge from the MBP: check valve and choke (ISO 6358, b = 0.5).
+        self._recharge_flow = partial(
+            pn.iso6358_mass_flow,
+            params.air.recharge_conductance_dm3_s_bar,
+            0.5,
+            temp_k=self.temp_k,
+        )
         tau_apply = (
             bp.emergency_time_constant_s
             if scenario.brake.command == "emergency"
@@ -210,22 +266,6 @@ class Plant:
                 cond = s.condition
         return cond
 
-    def _valve_flow(self, which: int, p_up: float, p_down: float) -> float:
-        """Mass flow [kg/s] through the fully open NO (0) or NC (1) valve, p_up > p_down."""
-        v = self._valves[which]
-        if self.iso:
-            return pn.iso6358_mass_flow(
-                v.sonic_conductance_dm3_s_bar, v.critical_pressure_ratio, p_up, p_down, self.temp_k
-            )
-        return pn.orifice_mass_flow(
-            v.discharge_coefficient,
-            v.orifice_area_mm2 * 1e-6,
-            p_up,
-            p_down,
-            self.temp_k,
-            self.p_atm / self.rt,
-        )
-
     def _step_pneumatics(self) -> None:
         h = self.h
         bp = self.params.brake_pipe
@@ -245,6 +285,7 @@ class Plant:
         )
         k_fill = self._k_fill
         k_rel = self._k_rel
+        flow_no, flow_nc = self.valve_flow
         rt = self.rt
         p_atm = self.p_atm
         for b in range(N_BOGIES):
@@ -268,18 +309,18 @@ class Plant:
             dm = 0.0
             if open_no > 1e-9:
                 if p_src > p_cyl:
-                    flow = open_no * self._valve_flow(0, p_src, p_cyl) * h
+                    flow = open_no * flow_no(p_src, p_cyl) * h
                     flow = min(flow, cap * (p_src - p_cyl), self.m_aux[d])
                     self.m_aux[d] -= flow
                     self.air_drawn_kg += flow
                     dm += flow
                 elif p_cyl > p_src:
-                    flow = open_no * self._valve_flow(0, p_cyl, p_src) * h
+                    flow = open_no * flow_no(p_cyl, p_src) * h
                     flow = min(flow, cap * (p_cyl - p_src))
                     self.vented_dist_kg += flow
                     dm -= flow
             if open_nc > 1e-9 and p_cyl > p_atm:
-                flow = open_nc * self._valve_flow(1, p_cyl, p_atm) * h
+                flow = open_nc * flow_nc(p_cyl, p_atm) * h
                 flow = min(flow, cap * (p_cyl - p_atm) + max(0.0, dm))
                 self.vented_wsp_kg += flow
                 dm -= flow
@@ -289,16 +330,7 @@ class Plant:
         for d in range(len(self.m_aux)):
             p_aux = self.m_aux[d] * rt / self.v_aux[d]
             if p_mbp > p_aux:
-                flow = (
-                    pn.iso6358_mass_flow(
-                        self.params.air.recharge_conductance_dm3_s_bar,
-                        0.5,
-                        p_mbp,
-                        p_aux,
-                        self.temp_k,
-                    )
-                    * h
-                )
+                flow = self._recharge_flow(p_mbp, p_aux) * h
                 flow = min(flow, self.v_aux[d] / rt * (p_mbp - p_aux))
                 self.m_aux[d] += flow
                 self.recharged_kg += flow
@@ -334,46 +366,35 @@ class Plant:
         h = self.h
         v = self.v
         vd = v if v > self.v_reg else self.v_reg
-        k_patch = self.patch.stiffness_n
         n_w = self.patch.wheel_load_n
-        inertia = self.inertia
-        c2 = 4.0 / math.pi * n_w  # two wheels: 2 * (2/pi) * N
         total = 0.0
         rt, p_atm = self.rt, self.p_atm
         p_cyl = [
             max(0.0, m * rt / vol - p_atm) for m, vol in zip(self.m_cyl, self.v_cyl, strict=True)
         ]
-        hj = h / inertia
+        hj = h / self.inertia
         omega = self.omega
+        force = self.force
+        creep = self.creep
+        radius = self.radius
+        i_tot = self.i_tot
+        iterations = 0
         for j in range(N_WHEELSETS):
-            p = self._single_polach or self.polach[self.condition_at(j)]
-            mu0, pa, pb, ka, ks = p.mu0, p.a, p.b_s_per_m, p.k_a, p.k_s
-            r = self.radius[j]
+            mu0, force_of, slope_of = self._single_law or self._laws[self.condition_at(j)]
+            r = radius[j]
             w = omega[j]
-            t_b = self.i_tot[j] * p_cyl[BOGIE_OF_WHEELSET[j]]
+            t_b = i_tot[j] * p_cyl[BOGIE_OF_WHEELSET[j]]
             lo, hi = 0.0, w + hj * 2.7 * n_w * 2.0 * mu0 * r + 1e-9
             # predictor: explicit step with the previous force, kept inside the bracket
-            x = w + hj * (self.force[j] * r - t_b)
+            x = w + hj * (force[j] * r - t_b)
             if not lo < x < hi:
                 x = w
             f = 0.0
             s = 0.0
             for _ in range(40):
-                self.newton_iterations += 1
+                iterations += 1
                 s = (v - x * r) / vd
-                sa = s if s >= 0.0 else -s
-                e = math.exp(-pb * sa * v)
-                mu = mu0 * ((1.0 - pa) * e + pa)
-                dmu = -mu0 * (1.0 - pa) * pb * v * e
-                inv = k_patch / (n_w * mu)
-                eps = inv * sa
-                ka_eps = ka * eps
-                ks_eps = ks * eps
-                den = 1.0 + ka_eps * ka_eps
-                g = ka_eps / den + math.atan(ks_eps)
-                f = c2 * mu * g
-                if s < 0.0:
-                    f = -f
+                f = force_of(s, v)
                 res = x - w - hj * (f * r - t_b)
                 if res > 0.0:
                     hi = x
@@ -381,9 +402,7 @@ class Plant:
                     lo = x
                 if -1e-8 < res < 1e-8:
                     break
-                dg = ka * (1.0 - ka_eps * ka_eps) / (den * den) + ks / (1.0 + ks_eps * ks_eps)
-                df = c2 * (dmu * g + mu * dg * inv * (1.0 - sa * dmu / mu))  # dF/ds
-                slope = 1.0 + hj * df * r * r / vd  # dr/dw'
+                slope = 1.0 + hj * slope_of(s, v) * r * r / vd  # dr/dw'
                 x_new = x - res / slope if slope > 0.0 else 0.5 * (lo + hi)
                 if not lo < x_new < hi:
                     x_new = 0.5 * (lo + hi)
@@ -393,10 +412,11 @@ class Plant:
             if x <= 0.0 or lo == 0.0 and hi - lo < 1e-12:
                 x = 0.0
                 s = (v - 0.0) / vd
-            self.omega[j] = x
-            self.force[j] = f
-            self.creep[j] = s
+            omega[j] = x
+            force[j] = f
+            creep[j] = s
             total += f
+        self.newton_iterations += iterations
         return total
 
     def step(self) -> None:
@@ -414,8 +434,7 @@ class Plant:
             omega0 = list(self.omega)
             total = self._step_wheelsets()
         v = self.v
-        res = self.params.resistance
-        decel = (total + self.mass * (res.a_mps2 + res.c_per_m * v * v)) / self.mass
+        decel = (total + self.mass * (self._res_a_mps2 + self._res_c_per_m * v * v)) / self.mass
         self.accel = -decel
         v_new = v - h * decel
         t0 = self.t
@@ -434,6 +453,8 @@ class Plant:
                 self.omega[j] = self.v * (1.0 - self.creep[j]) / self.radius[j]
         enc = self.encoders
         pitch = enc.pitch_rad
+        pulses = enc.pulses
+        every_step = enc.faulty  # injected faults see every step of every wheel
         theta = self.theta
         omega = self.omega
         for j in range(N_WHEELSETS):
@@ -442,7 +463,7 @@ class Plant:
             th0 = theta[j]
             th1 = th0 + 0.5 * (w0 + w1) * h
             theta[j] = th1
-            if th1 // pitch > enc.pulses[j]:  # an edge in this step (cheap test first)
+            if th1 // pitch > pulses[j] or every_step:  # an edge in this step (cheap test)
                 enc.advance(j, th0, th1, w0, w1, t0, h)
         self.n += 1
         self.t = self.n * h

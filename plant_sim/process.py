@@ -12,10 +12,11 @@ Like a real valve driver, the valves fall back to de-energised (fill) when no va
 command has arrived for `--fallback` seconds (default 0.2 s: the last valid command
 is held for at most 2 ticks after it was due). Frames failing CRC, alive counter,
 length or id checks are counted and ignored, so they count as no command.
-Encoder-level faults for the HIL fault campaign (`--encoder-fault`, see hil/faults.py):
-`stuck:wheel=N,at=S` (the latch freezes), `dead:wheel=N,at=S` (no more pulses: count
-and edge time frozen, sample time runs), `radius:wheel=N,scale=X[,at=S]` (the encoder
-counts X times the true angle). `--repeat N` runs the scenario N times in one process
+Encoder-level faults for the HIL fault campaign (`--encoder-fault`, grammar in
+plant_sim.faultspec, behaviour in plant_sim.encoder.EncoderFault): `stuck:wheel=N,at=S`
+(the latch freezes), `dead:wheel=N,at=S` (no more pulses: count and edge time frozen,
+sample time runs), `radius:wheel=N,scale=X[,at=S]` (the encoder counts X times the
+true angle). `--repeat N` runs the scenario N times in one process
 (the soak bench), with 1.5 s of Syncs without encoder frames between runs.
 Exit status 0 when the wagon stopped, 1 when the run hit its time limit, 2 on bad
 arguments or files.
@@ -39,7 +40,9 @@ import can
 
 from can_dbc import AliveCounterChecker, Codec, FrameError
 from can_dbc.bus import BusIO, BusOpenError, add_bus_arguments, enlarge_receive_buffer, open_bus
+from plant_sim.encoder import EncoderFault
 from plant_sim.errors import PlantInputError
+from plant_sim.faultspec import FaultSpecError
 from plant_sim.params import N_BOGIES, N_WHEELSETS, load_params
 from plant_sim.plant import BAR, Plant
 from plant_sim.scenario import load_scenario
@@ -48,65 +51,8 @@ TICK_S = 0.1
 REPEAT_GAP_TICKS = 15  # Syncs without encoder frames between repeated runs (> max gap)
 
 
-class EncoderFaultError(ValueError):
-    """A bad --encoder-fault argument."""
-
-
-class EncoderFault:
-    """One encoder-level fault: stuck, dead or radius (wheel 1..6, from plant time at)."""
-
-    def __init__(self, text: str) -> None:
-        kind, _, rest = text.partition(":")
-        self.kind = kind.strip()
-        if self.kind not in ("stuck", "dead", "radius"):
-            raise EncoderFaultError(f"--encoder-fault {text!r}: kind must be stuck, dead or radius")
-        kv: dict[str, float] = {}
-        for item in filter(None, rest.split(",")):
-            key, _, raw = item.partition("=")
-            try:
-                kv[key.strip()] = float(raw)
-            except ValueError:
-                raise EncoderFaultError(f"--encoder-fault {text!r}: bad value {item!r}") from None
-        wheel = kv.get("wheel", 0)
-        if wheel not in (1, 2, 3, 4, 5, 6):
-            raise EncoderFaultError(f"--encoder-fault {text!r}: wheel must be 1..6")
-        self.j = int(wheel) - 1
-        self.at = kv.get("at", 0.0)
-        self.scale = kv.get("scale", 1.0)
-        if self.kind == "radius" and not 0.5 <= self.scale <= 2.0:
-            raise EncoderFaultError(f"--encoder-fault {text!r}: scale must be 0.5..2.0")
-        self.frozen: tuple[int, int, int] | None = None
-        self.base: float | None = None
-
-    def attach(self, plant: Plant) -> None:
-        """radius: make the encoder see scale x the wheel's angle from `at` on."""
-        if self.kind != "radius":
-            return
-        enc = plant.encoders
-        inner = enc.advance
-        fault = self
-
-        def advance(j: int, theta0: float, theta1: float, omega0: float, omega1: float,
-                    t0: float, h: float) -> None:  # fmt: skip
-            if j == fault.j and t0 >= fault.at - 1e-9:
-                if fault.base is None:
-                    fault.base = theta0
-                b, sc = fault.base, fault.scale
-                theta0, theta1 = b + (theta0 - b) * sc, b + (theta1 - b) * sc
-                omega0, omega1 = omega0 * sc, omega1 * sc
-            inner(j, theta0, theta1, omega0, omega1, t0, h)
-
-        setattr(enc, "advance", advance)  # noqa: B010 - shadow the bound method
-
-    def reading(self, t: float, count: int, edge: int, sample: int) -> tuple[int, int, int]:
-        """The reading the faulty encoder publishes instead of the true one."""
-        if self.kind == "radius" or t < self.at - 1e-9:
-            return count, edge, sample
-        if self.frozen is None:
-            self.frozen = (count, edge, sample)
-        if self.kind == "stuck":
-            return self.frozen
-        return self.frozen[0], self.frozen[1], sample  # dead
+# The plant's --encoder-fault errors are the fault grammar's (plant_sim.faultspec).
+EncoderFaultError = FaultSpecError
 
 
 def _clamp(x: float, lo: float, hi: float) -> float:
@@ -149,7 +95,6 @@ class PlantNode:
         self.fallbacks = 0
         self.fallback_times_s: list[float] = []
         self.fallback_after_s: list[float] = []  # time since the last valid command
-        self.encoder_faults: list[EncoderFault] = []
         self.quiet_encoders = False
         self.in_fallback = False
         self.stop = False
@@ -166,15 +111,14 @@ class PlantNode:
         if self.quiet_encoders:
             return
         enc = self.plant.encoders
-        t = self.plant.t
         for j in range(N_WHEELSETS):
-            count, edge, sample = enc.pulse_count[j], enc.edge_time_us[j], enc.sample_time_us[j]
-            for f in self.encoder_faults:
-                if f.j == j:
-                    count, edge, sample = f.reading(t, count, edge, sample)
             self._send(
                 f"EncoderReading{j + 1}",
-                {"PulseCount": count, "EdgeTime": edge, "SampleTime": sample},
+                {
+                    "PulseCount": enc.pulse_count[j],
+                    "EdgeTime": enc.edge_time_us[j],
+                    "SampleTime": enc.sample_time_us[j],
+                },
                 scaling=False,
             )
 
@@ -399,28 +343,35 @@ def main(argv: list[str] | None = None) -> int:
         print(f"plant_sim: error: {exc}", file=sys.stderr)
         return 2
     if args.tick_latches_only and args.mode != "lockstep":
+        bus.shutdown()
         print("plant_sim: error: --tick-latches-only needs --mode lockstep", file=sys.stderr)
         return 2
     if args.repeat != 1 and (args.mode != "lockstep" or args.repeat < 1):
+        bus.shutdown()
         print("plant_sim: error: --repeat needs --mode lockstep and N >= 1", file=sys.stderr)
         return 2
+
+    def new_plant() -> Plant:
+        """A fresh plant with fresh encoder faults (a fault's state is per run)."""
+        plant = Plant(params, sc)
+        for spec in args.encoder_fault:
+            plant.encoders.inject(EncoderFault(spec))
+        return plant
+
     try:
-        enc_faults = [EncoderFault(t) for t in args.encoder_fault]
-    except EncoderFaultError as exc:
+        first_plant = new_plant()
+    except FaultSpecError as exc:
         bus.shutdown()
         print(f"plant_sim: error: {exc}", file=sys.stderr)
         return 2
     node = PlantNode(
         bus,
-        Plant(params, sc),
+        first_plant,
         args.fallback,
         args.command_timeout,
         truth_period_s=args.truth_period,
         all_latches=not args.tick_latches_only,
     )
-    node.encoder_faults = enc_faults
-    for f in enc_faults:
-        f.attach(node.plant)
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
         node.stop = True
@@ -449,7 +400,7 @@ def main(argv: list[str] | None = None) -> int:
                 gc.collect()
                 k = node.gap(k, REPEAT_GAP_TICKS)
                 node.quiet_encoders = False
-                node.plant = Plant(params, sc)
+                node.plant = new_plant()
                 node.pending.clear()
                 node.n_last_valid = 0
         else:
