@@ -43,12 +43,11 @@ def friction_coefficient(p: PolachSet, slip_velocity_mps: float) -> float:
 class CreepLaw:
     """Eq (6)-(9) for one Polach set on one contact patch: force and slope along creep.
 
-    `wheels` wheels share the patch's load (a wheelset is two), so `force` is the
-    force of all of them [N], positive when braking, odd in creep; `slope` is its
-    derivative with respect to creep [N per unit creep], even in creep (mu depends on
-    creep through w = |s| v, eq 9). The wheelset integrator calls `force` at every
-    Newton iterate and `slope` only when a Newton step is needed, so the two are
-    separate and each repeats the few shared terms rather than caching them.
+    `wheels` wheels share the patch's load (a wheelset is two): the force is theirs
+    together [N], positive when braking, odd in creep; the slope is its derivative
+    with respect to creep [N per unit creep], even in creep, analytic (mu depends on
+    creep through w = |s| v, eq 9). The wheelset integrator needs both at nearly every
+    Newton iterate, so one method computes them together.
     """
 
     __slots__ = ("mu0", "a", "b_s_per_m", "k_a", "k_s", "stiffness_n", "wheel_load_n", "_c")
@@ -63,19 +62,9 @@ class CreepLaw:
         self.wheel_load_n = patch.wheel_load_n
         self._c = _TWO_OVER_PI * patch.wheel_load_n * wheels  # eq (6) prefactor, all wheels
 
-    def force(self, creep: float, speed_mps: float) -> float:
-        """Eq (6): F = (2/pi) N mu [kA eps / (1 + (kA eps)^2) + atan(kS eps)], each wheel."""
-        mu0 = self.mu0
-        a = self.a
-        s = creep if creep >= 0.0 else -creep
-        mu = mu0 * ((1.0 - a) * math.exp(-self.b_s_per_m * s * speed_mps) + a)  # eq (8), (9)
-        eps = self.stiffness_n / (self.wheel_load_n * mu) * s  # eq (7)
-        ka_eps = self.k_a * eps
-        f = self._c * mu * (ka_eps / (1.0 + ka_eps * ka_eps) + math.atan(self.k_s * eps))
-        return f if creep >= 0.0 else -f
-
-    def slope(self, creep: float, speed_mps: float) -> float:
-        """dF/ds, analytic: d/ds (mu g(eps(s, mu(s)))) with the chain rule through mu."""
+    def force_and_slope(self, creep: float, speed_mps: float) -> tuple[float, float]:
+        """(F, dF/ds): F = (2/pi) N mu [kA eps / (1 + (kA eps)^2) + atan(kS eps)] (6),
+        eps = K s / (N mu) (7), mu = mu0 [(1 - A) exp(-B w) + A] (8), w = |s| v (9)."""
         mu0 = self.mu0
         a = self.a
         b = self.b_s_per_m
@@ -91,9 +80,15 @@ class CreepLaw:
         ks_eps = k_s * eps
         den = 1.0 + ka_eps * ka_eps
         g = ka_eps / den + math.atan(ks_eps)
+        f = self._c * mu * g
         dg = k_a * (1.0 - ka_eps * ka_eps) / (den * den) + k_s / (1.0 + ks_eps * ks_eps)
-        # d eps / d s = inv * (1 - s dmu / mu): eps = K s / (N mu(s))
-        return self._c * (dmu * g + mu * dg * inv * (1.0 - s * dmu / mu))
+        # d eps / d s = inv * (1 - s dmu / mu), as eps = K s / (N mu(s))
+        df = self._c * (dmu * g + mu * dg * inv * (1.0 - s * dmu / mu))
+        return (f, df) if creep >= 0.0 else (-f, df)
+
+    def force(self, creep: float, speed_mps: float) -> float:
+        """The force alone [N]."""
+        return self.force_and_slope(creep, speed_mps)[0]
 
 
 def creep_force(p: PolachSet, patch: ContactPatch, creep: float, speed_mps: float) -> float:
@@ -105,8 +100,7 @@ def creep_force_and_slope(
     p: PolachSet, patch: ContactPatch, creep: float, speed_mps: float
 ) -> tuple[float, float]:
     """Force of one wheel [N] and its derivative with respect to creep [N per unit creep]."""
-    law = CreepLaw(p, patch)
-    return law.force(creep, speed_mps), law.slope(creep, speed_mps)
+    return CreepLaw(p, patch).force_and_slope(creep, speed_mps)
 
 
 def peak_force(p: PolachSet, patch: ContactPatch, speed_mps: float) -> tuple[float, float]:

@@ -161,20 +161,25 @@ class EncoderBank:
     def latch(self, t: float) -> None:
         """Latch every encoder's reading at plant time t."""
         edge_us = self.edge_time_us
-        for j in range(len(self.pulses)):
-            self.pulse_count[j] = (self.pulses[j] + self.count_offset[j]) % COUNT_MOD
-            if self.latched_pulses[j] != self.pulses[j]:
-                self.latched_pulses[j] = self.pulses[j]
-                edge_us[j] = self.clock_us(j, self.last_edge_t[j])
-            self.sample_time_us[j] = self.clock_us(j, t)
+        sample_us = self.sample_time_us
+        count = self.pulse_count
+        pulses = self.pulses
+        latched = self.latched_pulses
+        offset = self.count_offset
+        clock_us = self.clock_us
+        for j in range(len(pulses)):
+            count[j] = (pulses[j] + offset[j]) % COUNT_MOD
+            if latched[j] != pulses[j]:
+                latched[j] = pulses[j]
+                edge_us[j] = clock_us(j, self.last_edge_t[j])
+            sample_us[j] = clock_us(j, t)
         if self.faulty:
             for f in self.faults:
                 if f is not None:
                     j = f.j
-                    count, edge, sample = f.reading(
-                        t, self.pulse_count[j], edge_us[j], self.sample_time_us[j]
+                    count[j], edge_us[j], sample_us[j] = f.reading(
+                        t, count[j], edge_us[j], sample_us[j]
                     )
-                    self.pulse_count[j], edge_us[j], self.sample_time_us[j] = count, edge, sample
 
 
 class _HasEncoders(Protocol):

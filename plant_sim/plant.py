@@ -49,16 +49,14 @@ BAR = pn.BAR
 
 class _WheelsetLaw(NamedTuple):
     """A wheelset's (two wheels') creep law on one rail condition, as the Newton solve
-    unpacks it: mu0 for the bracket, then the bound force and slope of the law."""
+    unpacks it: mu0 for the bracket, then the law's bound (force, slope) method."""
 
     mu0: float
-    force: Callable[[float, float], float]
-    slope: Callable[[float, float], float]
+    force_and_slope: Callable[[float, float], tuple[float, float]]
 
     @classmethod
     def of(cls, p: PolachSet, patch: ContactPatch) -> _WheelsetLaw:
-        law = CreepLaw(p, patch, wheels=2)
-        return cls(p.mu0, law.force, law.slope)
+        return cls(p.mu0, CreepLaw(p, patch, wheels=2).force_and_slope)
 
 
 class Plant:
@@ -288,30 +286,34 @@ class Plant:
         flow_no, flow_nc = self.valve_flow
         rt = self.rt
         p_atm = self.p_atm
+        k_no, k_nc = self.k_no, self.k_nc
+        dist_of, wv_limit_g, p_wv_g = self.dist_of, self.wv_limit_g, self.p_wv_g
+        m_aux, v_aux, m_cyl, v_cyl = self.m_aux, self.v_aux, self.m_cyl, self.v_cyl
+        w_no, w_nc, d_no, d_nc = self.w_no, self.w_nc, self.d_no, self.d_nc
         for b in range(N_BOGIES):
-            d = self.dist_of[b]
+            d = dist_of[b]
             # Distributor + weighing valve output, never above its reservoir
-            tgt = min(p_dist, self.wv_limit_g[b])
-            p = self.p_wv_g[b]
+            tgt = min(p_dist, wv_limit_g[b])
+            p = p_wv_g[b]
             p += (tgt - p) * (k_fill if tgt > p else k_rel)
-            p_aux_g = self.m_aux[d] * rt / self.v_aux[d] - p_atm
+            p_aux_g = m_aux[d] * rt / v_aux[d] - p_atm
             if p > p_aux_g:
                 p = max(0.0, p_aux_g)
-            self.p_wv_g[b] = p
+            p_wv_g[b] = p
             # WSP valves: first-order lag on the solenoid command (eq 10)
-            self.d_no[b] += (self.w_no[b] - self.d_no[b]) * self.k_no
-            self.d_nc[b] += (self.w_nc[b] - self.d_nc[b]) * self.k_nc
-            open_no = 1.0 - self.d_no[b]  # NO: normally open, closes when energised
-            open_nc = self.d_nc[b]  # NC: normally closed, opens when energised
-            cap = self.v_cyl[b] / rt  # kg per Pa
-            p_cyl = self.m_cyl[b] * rt / self.v_cyl[b]
+            d_no[b] += (w_no[b] - d_no[b]) * k_no
+            d_nc[b] += (w_nc[b] - d_nc[b]) * k_nc
+            open_no = 1.0 - d_no[b]  # NO: normally open, closes when energised
+            open_nc = d_nc[b]  # NC: normally closed, opens when energised
+            cap = v_cyl[b] / rt  # kg per Pa
+            p_cyl = m_cyl[b] * rt / v_cyl[b]
             p_src = p + p_atm
             dm = 0.0
             if open_no > 1e-9:
                 if p_src > p_cyl:
                     flow = open_no * flow_no(p_src, p_cyl) * h
-                    flow = min(flow, cap * (p_src - p_cyl), self.m_aux[d])
-                    self.m_aux[d] -= flow
+                    flow = min(flow, cap * (p_src - p_cyl), m_aux[d])
+                    m_aux[d] -= flow
                     self.air_drawn_kg += flow
                     dm += flow
                 elif p_cyl > p_src:
@@ -324,15 +326,15 @@ class Plant:
                 flow = min(flow, cap * (p_cyl - p_atm) + max(0.0, dm))
                 self.vented_wsp_kg += flow
                 dm -= flow
-            self.m_cyl[b] += dm
+            m_cyl[b] += dm
         # Reservoir recharge from the MBP through a check valve (only when MBP is higher)
         p_mbp = self.mbp_g + p_atm
-        for d in range(len(self.m_aux)):
-            p_aux = self.m_aux[d] * rt / self.v_aux[d]
+        for d in range(len(m_aux)):
+            p_aux = m_aux[d] * rt / v_aux[d]
             if p_mbp > p_aux:
                 flow = self._recharge_flow(p_mbp, p_aux) * h
-                flow = min(flow, self.v_aux[d] / rt * (p_mbp - p_aux))
-                self.m_aux[d] += flow
+                flow = min(flow, v_aux[d] / rt * (p_mbp - p_aux))
+                m_aux[d] += flow
                 self.recharged_kg += flow
 
     def _wheel_forces_ideal(self) -> float:
@@ -380,7 +382,7 @@ class Plant:
         i_tot = self.i_tot
         iterations = 0
         for j in range(N_WHEELSETS):
-            mu0, force_of, slope_of = self._single_law or self._laws[self.condition_at(j)]
+            mu0, force_and_slope = self._single_law or self._laws[self.condition_at(j)]
             r = radius[j]
             w = omega[j]
             t_b = i_tot[j] * p_cyl[BOGIE_OF_WHEELSET[j]]
@@ -394,7 +396,7 @@ class Plant:
             for _ in range(40):
                 iterations += 1
                 s = (v - x * r) / vd
-                f = force_of(s, v)
+                f, df = force_and_slope(s, v)
                 res = x - w - hj * (f * r - t_b)
                 if res > 0.0:
                     hi = x
@@ -402,7 +404,7 @@ class Plant:
                     lo = x
                 if -1e-8 < res < 1e-8:
                     break
-                slope = 1.0 + hj * slope_of(s, v) * r * r / vd  # dr/dw'
+                slope = 1.0 + hj * df * r * r / vd  # dr/dw'
                 x_new = x - res / slope if slope > 0.0 else 0.5 * (lo + hi)
                 if not lo < x_new < hi:
                     x_new = 0.5 * (lo + hi)
