@@ -12,13 +12,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from can_dbc.topology import N_BOGIES as N_BOGIES
+from can_dbc.topology import N_WHEELSETS as N_WHEELSETS
 from plant_sim.errors import ParameterError
 from plant_sim.tomlfields import from_table, read_toml
 
 PARAMS_DIR = Path(__file__).with_name("params")
 
-N_WHEELSETS = 6
-N_BOGIES = 3
+# The wagon's counts are the wire format's (one encoder per wheelset, one valve pair
+# per bogie: can_dbc.topology); which bogie carries which wheelset is the wagon's.
 BOGIE_OF_WHEELSET = (0, 0, 1, 1, 2, 2)
 G_MPS2 = 9.80665  # standard gravity
 

@@ -4,8 +4,8 @@ Integrates the plant, publishes the six encoder readings at their sample period 
 the truth frames at the record period, and applies valve commands.
 - lockstep: before tick k the plant sends the encoder readings latched at t_k, then
   Sync(k); it waits for the ValveCommand of tick k (or `--command-timeout`), then
-  advances 100 ms of plant time. The command reaches the valves after the
-  scenario's latency, exactly as in the in-process loop.
+  advances one tick of plant time (Sync's cycle time in the DBC). The command reaches
+  the valves after the scenario's latency, exactly as in the in-process loop.
 - realtime: paced to the wall clock (absolute deadlines on the monotonic clock);
   a command is applied when it arrives (plus the scenario's latency).
 Like a real valve driver, the valves fall back to de-energised (fill) when no valid
@@ -38,7 +38,7 @@ from typing import Any
 
 import can
 
-from can_dbc import AliveCounterChecker, Codec, FrameError
+from can_dbc import SYNC_PERIOD_S, AliveCounterChecker, Codec, FrameError
 from can_dbc.bus import BusIO, BusOpenError, add_bus_arguments, enlarge_receive_buffer, open_bus
 from plant_sim.encoder import EncoderFault
 from plant_sim.errors import PlantInputError
@@ -47,7 +47,6 @@ from plant_sim.params import N_BOGIES, N_WHEELSETS, load_params
 from plant_sim.plant import BAR, Plant
 from plant_sim.scenario import load_scenario
 
-TICK_S = 0.1
 REPEAT_GAP_TICKS = 15  # Syncs without encoder frames between repeated runs (> max gap)
 
 
@@ -79,7 +78,7 @@ class PlantNode:
         self.counters = AliveCounterChecker(max_delta=3)
         self.valve_id = self.codec.frame_id("ValveCommand")
         h = plant.h
-        self.n_tick = int(round(TICK_S / h))
+        self.n_tick = int(round(SYNC_PERIOD_S / h))
         self.n_latency = int(round(plant.scenario.run.valve_latency_s / h))
         truth = plant.scenario.run.record_period_s if truth_period_s is None else truth_period_s
         self.n_record = max(1, int(round(truth / h)))

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from can_dbc.topology import SYNC_PERIOD_S
 from plant_sim.errors import ScenarioError
 from plant_sim.tomlfields import from_table, read_toml
 
@@ -164,7 +165,7 @@ class Scenario:
             ("encoders.sample_period_s", self.encoders.sample_period_s),
             ("run.valve_latency_s", self.run.valve_latency_s),
             ("run.record_period_s", self.run.record_period_s),
-            ("controller tick 0.1 s", 0.1),
+            (f"controller tick {SYNC_PERIOD_S} s", SYNC_PERIOD_S),
         ):
             n = period / h
             if abs(n - round(n)) > 1e-6:
