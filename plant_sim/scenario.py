@@ -1,4 +1,4 @@
-"""Scenario files (TOML, in hil/scenarios/): what one braking run is.
+"""Scenario files (TOML, in plant_sim/scenarios/): what one braking run is.
 
 A scenario names the wagon parameter file, the initial speed, the adhesion (one
 condition or a profile along the track), the brake command, the encoders, and
@@ -14,7 +14,7 @@ from can_dbc.topology import SYNC_PERIOD_S
 from plant_sim.errors import ScenarioError
 from plant_sim.tomlfields import from_table, read_toml
 
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "hil" / "scenarios"
+SCENARIO_DIR = Path(__file__).with_name("scenarios")
 CONDITIONS = ("dry", "degraded")
 BRAKE_COMMANDS = ("emergency", "full_service", "profile", "none")
 FLOW_MODELS = ("iso6358", "orifice")
@@ -191,7 +191,7 @@ def list_scenarios() -> list[str]:
 
 
 def load_scenario(name_or_path: str, **overrides: float | str) -> Scenario:
-    """Load a scenario by name (hil/scenarios/NAME.toml) or path. Raises ScenarioError.
+    """Load a scenario by name (plant_sim/scenarios/NAME.toml) or path. Raises ScenarioError.
 
     `overrides` replace keys of the [run] table (e.g. time_step_s=0.0025).
     """

@@ -1,6 +1,6 @@
 """The controller core closed-loop against the plant: the issue's "Done when".
 
-Over every scenario in hil/scenarios, run in-process as `wsp sim` runs them
+Over every scenario in plant_sim/scenarios, run in-process as `wsp sim` runs them
 (hil.offline.run with PaperController, and the `off` and `ideal` references):
 
 - `paper` never locks a wheelset (locked_time_s == 0) on the degraded-rail scenarios;

@@ -187,7 +187,7 @@ def test_every_fault_bit_has_a_name_and_counts_onsets() -> None:
 
 
 @pytest.mark.parametrize(
-    "path", sorted(glob.glob(str(ROOT / "hil" / "scenarios" / "*.toml"))), ids=Path
+    "path", sorted(glob.glob(str(ROOT / "plant_sim" / "scenarios" / "*.toml"))), ids=Path
 )
 def test_no_false_detection_on_fault_free_scenarios(path: str) -> None:
     """Every scenario, paper controller in-process: no fault bit but NOT_READY at the

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import re
 from pathlib import Path
 
@@ -182,3 +183,18 @@ def test_dataclass_validation_on_replace() -> None:
         dataclasses.replace(sc, initial_speed_kmh=0.0)
     with pytest.raises(ValueError, match="increasing"):
         Adhesion(profile=(AdhesionStretch(0.0, "dry"), AdhesionStretch(0.0, "degraded")))
+
+
+def test_reference_traces_name_their_files_relative_to_the_repository() -> None:
+    """The committed traces' metrics name the scenario and wagon files they were run
+    with by repository-relative paths that exist (no machine path)."""
+    root = SCENARIO_DIR.parents[1]
+    metrics = sorted((root / "tests" / "data").glob("*.json"))
+    assert metrics
+    for path in metrics:
+        m = json.loads(path.read_text())
+        for key in ("scenario_file", "parameter_file"):
+            ref = Path(m[key])
+            assert not ref.is_absolute(), (path.name, key, m[key])
+            assert (root / ref).is_file(), (path.name, key, m[key])
+        assert load_scenario(str(root / m["scenario_file"])).name == m["scenario"]

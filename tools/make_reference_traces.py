@@ -41,7 +41,7 @@ CASES: dict[str, tuple[list[str], bool]] = {
     "degraded-loaded-40_realtime": (
         [
             "--scenario",
-            "{work}/degraded-loaded-40.toml",
+            "degraded-loaded-40",
             "--controller",
             "paper",
             "--mode",
@@ -69,30 +69,25 @@ EXTRA_CASES: dict[str, tuple[list[str], bool]] = {
 }
 ALL_CASES = {**CASES, **EXTRA_CASES}
 
-# A short scenario in which the WSP acts, for the realtime reference (a realtime run
-# takes as long as the stop: 18 s here, against 45 s for the paper's case).
-DEGRADED_40 = """\
-name = "degraded-loaded-40"
-description = "Loaded wagon, degraded rail, emergency braking from 40 km/h (short realtime run)."
-wagon = "loaded"
-initial_speed_kmh = 40.0
+# The metrics fields that name files: written relative to the repository, so that the
+# committed traces hold no machine path.
+PATH_FIELDS = ("scenario_file", "parameter_file")
 
-[adhesion]
-condition = "degraded"
 
-[brake]
-command = "emergency"
-start_s = 1.0
-regime = "P"
-"""
+def repo_relative(path: str) -> str:
+    """`path` relative to the repository root (POSIX form); a file outside it by name."""
+    p = Path(path)
+    try:
+        return p.resolve().relative_to(ROOT).as_posix()
+    except ValueError:
+        return p.name
 
 
 def run_cases(work: Path, names: list[str]) -> int:
     """Inside a machine with vcan0: run each case into work/NAME."""
     status: dict[str, int] = {}
     for name in names:
-        case_args = [a.replace("{work}", str(work)) for a in ALL_CASES[name][0]]
-        argv = [sys.executable, "-m", "hil.cli", "hil", *case_args, "--no-plots"]
+        argv = [sys.executable, "-m", "hil.cli", "hil", *ALL_CASES[name][0], "--no-plots"]
         argv += ["--out", str(work / name)]
         print("+", " ".join(argv), flush=True)
         status[name] = subprocess.run(argv, cwd=ROOT, check=False).returncode
@@ -118,7 +113,6 @@ def main(argv: list[str] | None = None) -> int:
     from hil.vcan import host_has_vcan
 
     work = Path(tempfile.mkdtemp(prefix="wsp-reftraces-"))
-    (work / "degraded-loaded-40.toml").write_text(DEGRADED_40)
     inner = [sys.executable, str(Path(__file__).resolve()), "--inside", str(work), *names]
     if host_has_vcan("vcan0"):
         rc = subprocess.run(inner, cwd=ROOT, check=False).returncode
@@ -141,6 +135,9 @@ def main(argv: list[str] | None = None) -> int:
         if ALL_CASES[name][1]:
             shutil.copyfile(run_dir / "trace.blf", args.out / f"{name}.blf")
         metrics = json.loads((run_dir / "metrics.json").read_text())
+        for key in PATH_FIELDS:
+            if isinstance(metrics.get(key), str):
+                metrics[key] = repo_relative(metrics[key])
         metrics["wsp_hil_arguments"] = ALL_CASES[name][0]
         (args.out / f"{name}.json").write_text(json.dumps(metrics, indent=2) + "\n")
         print(f"wrote {args.out / name}.*  ({metrics.get('frames_recorded')} frames)")
