@@ -9,8 +9,10 @@ pressure ratio outside (0, 1)), not whether a value is realistic.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from can_dbc.topology import N_BOGIES as N_BOGIES
 from can_dbc.topology import N_WHEELSETS as N_WHEELSETS
@@ -264,17 +266,87 @@ def resolve_params_path(name_or_path: str) -> Path:
     return PARAMS_DIR / f"{name_or_path}.toml"
 
 
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """`base` with `over`'s keys added or replacing, tables merged key by key."""
+    out = dict(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _holds(table: dict[str, Any], dotted: str) -> bool:
+    """Whether `table` has the key (or sub-table) at the dotted path `dotted`."""
+    node: Any = table
+    for part in dotted.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return False
+        node = node[part]
+    return True
+
+
+def _culprit(msg: str, variant: dict[str, Any], base: dict[str, Any]) -> str:
+    """Which file a loader error is about: "variant", "base" or "" (neither holds it).
+
+    The message starts with the dotted key, or with the table then the field
+    ("wagon.mass_kg: ...", "wagon: mass_kg must be ...", "wagon: unknown key(s)
+    colour; ..."); array indices are dropped.
+    """
+    head, _, rest = msg.partition(": ")
+    head = re.sub(r"\[\d+\]", "", head)
+    unknown = re.match(r"unknown key\(s\) ([^;]*);", rest)
+    fields = unknown.group(1).split(", ") if unknown else [rest.split(" ", 1)[0]]
+    candidates = [f"{head}.{f}" if head else f for f in fields] + [head]
+    for dotted in (re.sub(r"\[\d+\]", "", c) for c in candidates if c):
+        if _holds(variant, dotted):
+            return "variant"
+        if _holds(base, dotted):
+            return "base"
+    return ""
+
+
+def _read(path: Path) -> tuple[dict[str, Any], Path | None, dict[str, Any]]:
+    """The variant's table, its base file (None without one) and the base's table."""
+    table = dict(read_toml(path, ParameterError))
+    table.pop("source_path", None)
+    ref = table.pop("base", None)
+    if ref is None:
+        return table, None, {}
+    if not isinstance(ref, str) or not ref.endswith(".toml"):
+        raise ParameterError(f'{path}: base: expected a file name such as "base/NAME.toml"')
+    base_path = path.parent / ref
+    if not base_path.is_file():
+        raise ParameterError(f"{path}: base: {base_path} not found (relative to {path.parent})")
+    base = dict(read_toml(base_path, ParameterError))
+    if "base" in base:
+        raise ParameterError(f"{base_path}: base: a base file cannot have a base of its own")
+    return table, base_path, base
+
+
 def load_params(name_or_path: str) -> WagonParams:
-    """Load and validate a wagon parameter file. Raises ParameterError."""
+    """Load and validate a wagon parameter file. Raises ParameterError.
+
+    A file may name a `base` file (relative to itself): the base's tables are read
+    first and the file's keys added or replacing them, so that variants of one wagon
+    hold only what differs. An error names the file that holds the offending key (the
+    variant, or the base "of" the variant), or both when the key is missing.
+    """
     path = resolve_params_path(name_or_path)
     if not path.exists():
         known = ", ".join(sorted(p.stem for p in PARAMS_DIR.glob("*.toml")))
         raise ParameterError(f"{path}: no such parameter file; known variants: {known}")
-    table = read_toml(path, ParameterError)
-    table = dict(table)
-    table.pop("source_path", None)
+    table, base_path, base = _read(path)
     try:
-        params = from_table(WagonParams, table, "", ParameterError)
+        params = from_table(WagonParams, _merge(base, table), "", ParameterError)
     except ParameterError as exc:
-        raise ParameterError(f"{path}: {exc}") from None
+        msg = str(exc)
+        if base_path is None or _culprit(msg, table, base) == "variant":
+            where = f"{path}"
+        elif _culprit(msg, table, base) == "base":
+            where = f"{base_path} (base of {path})"
+        else:
+            where = f"{path} (or its base {base_path})"
+        raise ParameterError(f"{where}: {msg}") from None
     return WagonParams(**{**params.__dict__, "source_path": str(path)})

@@ -1,8 +1,11 @@
-"""Wagon parameter files: the shipped variants load; bad files name the file and field."""
+"""Wagon parameter files: the shipped variants load; a variant is its base plus what
+differs; bad files name the file and field."""
 
 from __future__ import annotations
 
+import dataclasses
 import re
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -11,6 +14,8 @@ from plant_sim.errors import ParameterError, PlantInputError
 from plant_sim.params import PARAMS_DIR, load_params
 
 LOADED = PARAMS_DIR / "loaded.toml"
+BASE_REF = tomllib.loads(LOADED.read_text())["base"]  # relative to the variant's folder
+BASE = PARAMS_DIR / BASE_REF
 
 
 def test_shipped_variants_load() -> None:
@@ -34,17 +39,25 @@ def test_shipped_variants_load() -> None:
     assert [loaded.i_tot_m3(j) for j in range(6)].count(loaded.rigging.i_tot_middle_m3) == 2
 
 
-def _write(tmp_path: Path, text: str, name: str = "bad.toml") -> Path:
-    p = tmp_path / name
-    p.write_text(text)
-    return p
+def _copy(tmp_path: Path) -> tuple[Path, Path]:
+    """The loaded variant and its base, copied into tmp_path in the same layout."""
+    variant, base = tmp_path / "loaded.toml", tmp_path / BASE_REF
+    base.parent.mkdir(parents=True, exist_ok=True)
+    variant.write_text(LOADED.read_text())
+    base.write_text(BASE.read_text())
+    return variant, base
 
 
-def _edit(pattern: str, repl: str) -> str:
-    src = LOADED.read_text()
-    out, n = re.subn(pattern, repl, src, count=1, flags=re.M)
+def _edit(tmp_path: Path, pattern: str, repl: str) -> tuple[Path, Path]:
+    """Copy the loaded variant and its base, edit the first that holds `pattern`
+    (the variant first). Returns (the variant to load, the file edited)."""
+    variant, base = _copy(tmp_path)
+    edited = [f for f in (variant, base) if re.search(pattern, f.read_text(), flags=re.M)]
+    assert edited, pattern
+    out, n = re.subn(pattern, repl, edited[0].read_text(), count=1, flags=re.M)
     assert n == 1, pattern
-    return out
+    edited[0].write_text(out)
+    return variant, edited[0]
 
 
 @pytest.mark.parametrize(
@@ -71,11 +84,11 @@ def _edit(pattern: str, repl: str) -> str:
     ],
 )
 def test_bad_field_names_file_and_field(tmp_path, pattern, repl, must_contain) -> None:
-    path = _write(tmp_path, _edit(pattern, repl))
+    variant, path = _edit(tmp_path, pattern, repl)
     with pytest.raises(ParameterError) as info:
-        load_params(str(path))
+        load_params(str(variant))
     msg = str(info.value)
-    assert str(path) in msg
+    assert msg.startswith(str(path)), msg
     for word in must_contain:
         assert word in msg, (word, msg)
     assert "\n" not in msg
@@ -109,43 +122,110 @@ def test_bad_field_names_file_and_field(tmp_path, pattern, repl, must_contain) -
     ],
 )
 def test_bad_value_names_file_and_field(tmp_path, pattern, repl, section, field) -> None:
-    path = _write(tmp_path, _edit(pattern, repl))
+    variant, path = _edit(tmp_path, pattern, repl)
     with pytest.raises(ParameterError) as info:
-        load_params(str(path))
+        load_params(str(variant))
     msg = str(info.value)
-    assert str(path) in msg
+    assert msg.startswith(str(path)), msg
     # The range checks report "section: field must be ..." (not the dotted key).
     assert section in msg and field in msg, msg
 
 
 def test_bogie_masses_must_add_up(tmp_path) -> None:
-    path = _write(tmp_path, _edit(r"^mass_kg = .*$", "mass_kg = 100000.0"))
+    variant, _ = _edit(tmp_path, r"^mass_kg = .*$", "mass_kg = 100000.0")
     with pytest.raises(ParameterError, match="bogie_mass_kg sums to 120000"):
-        load_params(str(path))
+        load_params(str(variant))
 
 
-def test_invalid_toml(tmp_path) -> None:
-    path = _write(tmp_path, LOADED.read_text() + "\nthis is = = not toml\n")
+@pytest.mark.parametrize("which", ["variant", "base"])
+def test_invalid_toml(tmp_path, which) -> None:
+    variant, base = _copy(tmp_path)
+    path = variant if which == "variant" else base
+    path.write_text(path.read_text() + "\nthis is = = not toml\n")
     with pytest.raises(ParameterError) as info:
-        load_params(str(path))
-    assert str(path) in str(info.value)
+        load_params(str(variant))
+    assert str(info.value).startswith(str(path))
     assert "not valid TOML" in str(info.value)
 
 
-def test_missing_table(tmp_path) -> None:
-    src = LOADED.read_text()
-    start = src.index("[resistance]")
-    end = src.index("[rigging]")
-    path = _write(tmp_path, src[:start] + src[end:])
-    with pytest.raises(ParameterError, match=r"resistance: missing"):
-        load_params(str(path))
+def test_missing_table_names_both_files(tmp_path) -> None:
+    variant, base = _copy(tmp_path)
+    src = base.read_text()
+    base.write_text(src[: src.index("[resistance]")] + src[src.index("[rigging]") :])
+    with pytest.raises(ParameterError, match=r"resistance: missing") as info:
+        load_params(str(variant))
+    assert str(variant) in str(info.value) and str(base) in str(info.value)
 
 
 def test_table_where_a_value_is_expected(tmp_path) -> None:
-    path = _write(tmp_path, _edit(r"^\[resistance\]$", "resistance = 3\n[x]"))
+    variant, base = _edit(tmp_path, r"^\[resistance\]$", "resistance = 3\n[x]")
     with pytest.raises(ParameterError) as info:
-        load_params(str(path))
+        load_params(str(variant))
+    assert str(info.value).startswith(f"{base} (base of {variant})")
     assert "resistance" in str(info.value)
+
+
+# --- one base, each variant's differences ------------------------------------------------
+
+
+def test_variants_differ_only_in_name_and_masses() -> None:
+    loaded, empty = load_params("loaded"), load_params("empty")
+    same = {"name", "wagon", "source_path"}
+    for f in dataclasses.fields(loaded):
+        if f.name not in same:
+            assert getattr(loaded, f.name) == getattr(empty, f.name), f.name
+    keep = {"mass_kg", "bogie_mass_kg"}
+    for f in dataclasses.fields(loaded.wagon):
+        if f.name not in keep:
+            assert getattr(loaded.wagon, f.name) == getattr(empty.wagon, f.name), f.name
+    assert (loaded.name, empty.name) == ("sdggmrss-loaded", "sdggmrss-empty")
+    # The base alone is no variant: it is not offered by name.
+    with pytest.raises(ParameterError, match="known variants: empty, loaded$"):
+        load_params("sdggmrss")
+
+
+def test_a_variant_key_replaces_the_base_key_and_keeps_the_rest(tmp_path) -> None:
+    variant, _ = _copy(tmp_path)
+    variant.write_text(variant.read_text() + "\n[contact.dry]\nmu0 = 0.5\n")
+    p = load_params(str(variant))
+    assert p.contact.dry.mu0 == 0.5
+    # The other Table 1 values of the dry set still come from the base.
+    assert (p.contact.dry.k_a, p.contact.dry.k_s, p.contact.dry.a) == (0.6, 0.59, 0.43)
+    assert p.contact.degraded.mu0 == 0.08
+
+
+def test_unknown_key_in_the_variant_names_the_variant(tmp_path) -> None:
+    variant, _ = _copy(tmp_path)
+    variant.write_text(variant.read_text() + "colour = 1\n")
+    with pytest.raises(ParameterError) as info:
+        load_params(str(variant))
+    msg = str(info.value)
+    assert msg.startswith(f"{variant}: ") and "colour" in msg
+
+
+@pytest.mark.parametrize(
+    ("line", "words"),
+    [
+        ('base = "base/absent.toml"', ["base", "absent.toml", "not found"]),
+        ("base = 3", ["base", "expected a file name"]),
+    ],
+)
+def test_bad_base_reference_names_the_variant(tmp_path, line, words) -> None:
+    variant, _ = _edit(tmp_path, r"^base = .*$", line)
+    with pytest.raises(ParameterError) as info:
+        load_params(str(variant))
+    msg = str(info.value)
+    assert msg.startswith(str(variant)) and "\n" not in msg
+    for word in words:
+        assert word in msg, (word, msg)
+
+
+def test_a_base_cannot_have_a_base(tmp_path) -> None:
+    variant, base = _copy(tmp_path)
+    base.write_text('base = "other.toml"\n' + base.read_text())
+    with pytest.raises(ParameterError, match="base of its own") as info:
+        load_params(str(variant))
+    assert str(info.value).startswith(str(base))
 
 
 def test_unknown_variant_and_missing_file(tmp_path) -> None:

@@ -28,7 +28,8 @@ TABLE1 = {
     "dry": (0.42, 0.6, 0.59, 0.43, 0.42),
     "degraded": (0.08, 0.38, 0.13, 0.4, 0.20),
 }
-# Contact values of plant_sim/params/loaded.toml (physics.md): G, c11, a_ref, b_ref, N_ref.
+# Contact values of plant_sim/params/base/sdggmrss.toml (docs/physics.md, Wheel-rail
+# contact): G, c11, a_ref, b_ref, N_ref.
 G_PA = 8.2e10
 C11 = 4.5
 A_REF_M = 0.0072
@@ -190,15 +191,17 @@ def test_peak_force_against_dense_scan(contact, cond, v) -> None:
 
 
 def test_degraded_peak_and_full_sliding(contact) -> None:
-    """physics.md: the degraded peak sits at several % of creep and ~0.06-0.07 N between
-    10 and 120 km/h; full sliding gives well under it at speed."""
+    """docs/physics.md, Wheel-rail contact: the degraded peak sits at several % of
+    creep and ~0.06-0.07 N between 10 and 120 km/h; full sliding gives well under it
+    at speed."""
     patch = contact_patch(contact, N_LOADED)
     p = _set("degraded")
     for kmh in (10, 20, 40, 60, 80, 100, 120):
         v = kmh / 3.6
         f_peak, s_peak = peak_force(p, patch, v)
         # Measured with these parameters: 0.0758 N at 10 km/h down to 0.0667 N at
-        # 120 km/h, so the band is a little wider than physics.md's "about 0.06-0.07".
+        # 120 km/h, so the band is a little wider than docs/physics.md's "about
+        # 0.06-0.07".
         assert 0.06 < f_peak / N_LOADED < 0.078, kmh
         assert 0.02 < s_peak < 0.1, kmh  # "several percent"
         slide = creep_force(p, patch, 1.0, v)

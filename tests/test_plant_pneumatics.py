@@ -1,7 +1,8 @@
 """Valve flow laws, weighing valve and distributor (plant_sim.pneumatics).
 
-Reference values are worked out by hand from ISO 6358 (physics.md), paper eq (12)-(13)
-with the units made explicit, and Figure 3; the arithmetic is in the comments.
+Reference values are worked out by hand from ISO 6358 (docs/physics.md, Brake
+pneumatics), paper eq (12)-(13) with the units made explicit, and Figure 3; the
+arithmetic is in the comments.
 """
 
 from __future__ import annotations
@@ -95,7 +96,7 @@ def test_orifice_by_hand() -> None:
     rho_ref = 1.01325e5 / (287.05 * T20)
     m = pn.orifice_mass_flow(0.8, 16e-6, 4.6e5, 1.0e5, T20, rho_ref)
     assert m == pytest.approx(0.05410682, rel=1e-6)
-    # loaded.toml says Cd A was chosen to pass the ISO model's flow at 4.6 -> 1.0 bar a:
+    # the wagon's parameters: Cd A chosen to pass the ISO model's flow at 4.6 -> 1.0 bar a:
     # ISO: 1e-7 * 4.6e5 * 1.188372 = 0.05466513 kg/s, within 1.1 %.
     iso = pn.iso6358_mass_flow(10.0, 0.3, 4.6e5, 1.0e5, T20)
     assert m == pytest.approx(iso, rel=0.015)
