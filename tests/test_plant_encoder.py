@@ -6,7 +6,8 @@ import math
 
 import pytest
 
-from plant_sim.encoder import COUNT_MOD, TIME_MOD, EncoderBank, edge_time_in_step
+from plant_sim.encoder import COUNT_MOD, TIME_MOD, EncoderBank, EncoderFault, edge_time_in_step
+from plant_sim.faultspec import FaultSpecError
 from plant_sim.params import N_WHEELSETS, load_params
 from plant_sim.plant import Plant
 from plant_sim.scenario import load_scenario
@@ -174,3 +175,82 @@ def test_counts_from_a_plant_run_match_wheel_distance() -> None:
             total += d
         assert abs(total * pitch_m - travel[-1][j]) <= pitch_m + 1e-6
         assert travel[-1][j] > 100.0  # the wheels lock after ~110 m
+
+
+# --- injected faults (EncoderBank.inject) ------------------------------------------------
+
+OMEGA = 20.0  # rad/s, constant: wheel angle theta(t) = 20 t
+PITCH = 2.0 * math.pi / 100  # rad per edge at 100 pulses per revolution
+
+
+def _spin_and_latch(bank: EncoderBank, t_end: float, h: float = 0.001, every: int = 10) -> list:
+    """Spin every wheel at OMEGA, latch every `every` steps; the latched readings."""
+    readings = []
+    for k in range(int(round(t_end / h))):
+        for j in range(N_WHEELSETS):
+            bank.advance(j, k * h * OMEGA, (k + 1) * h * OMEGA, OMEGA, OMEGA, k * h, h)
+        if (k + 1) % every == 0:
+            t = (k + 1) * h
+            bank.latch(t)
+            readings.append(
+                (round(t, 6), bank.pulse_count[1], bank.edge_time_us[1], bank.sample_time_us[1])
+            )
+    return readings
+
+
+def test_radius_fault_counts_scale_times_the_angle_from_its_onset() -> None:
+    bank = _bank(0, 0, 0.0)
+    bank.inject(EncoderFault("radius:wheel=1,scale=1.05,at=0.5"))
+    _spin_and_latch(bank, 1.0)
+    # From 0.5 s the encoder sees 10 rad + 1.05 x (theta - 10 rad): 20.5 rad at 1 s,
+    # floor(20.5 / PITCH) = 326 edges; the healthy wheels see 20 rad: 318 edges.
+    assert bank.pulses[0] == math.floor(20.5 / PITCH) == 326
+    assert bank.pulses[1:] == [math.floor(20.0 / PITCH)] * 5 == [318] * 5
+    # The last edge: 10 + 1.05 (20 t - 10) = 326 PITCH at t = 0.5 + (326 PITCH - 10) / 21.
+    assert bank.last_edge_t[0] == pytest.approx(0.5 + (326 * PITCH - 10.0) / 21.0, abs=1e-9)
+
+
+def test_radius_fault_above_one_counts_every_edge() -> None:
+    """In a plant run the wheel sees every step, not only steps with a true edge: the
+    encoder reading 5 % fast still advances about 5 % more every latch."""
+    sc = load_scenario("paper-dry-loaded")
+    plant = Plant(load_params(sc.wagon), sc)
+    plant.encoders.inject(EncoderFault("radius:wheel=3,scale=1.05"))
+    last = list(plant.encoders.pulses)
+    while plant.t < 1.0 - 1e-9:  # before the brake: both wheels roll at the same speed
+        plant.step()
+        if plant.n % 10 == 0:
+            now = plant.encoders.pulses
+            d_faulty, d_true = now[2] - last[2], now[3] - last[3]
+            assert abs(d_faulty - 1.05 * d_true) <= 1.0 + 1e-9, (plant.t, d_faulty, d_true)
+            last = list(now)
+
+
+@pytest.mark.parametrize("kind", ["stuck", "dead"])
+def test_stuck_and_dead_freeze_the_reading_from_the_first_latch_at_onset(kind) -> None:
+    bank = _bank(0, 0, 0.0)
+    bank.inject(EncoderFault(f"{kind}:wheel=2,at=0.5"))
+    readings = _spin_and_latch(bank, 1.0)
+    # At 0.5 s: 10 rad, floor(10 / PITCH) = 159 edges, the 159th at 159 PITCH / 20 s.
+    edge_us = math.floor(159 * PITCH / OMEGA * 1e6)
+    for t, count, edge, sample in readings:
+        if t < 0.5:
+            assert count == math.floor(OMEGA * t / PITCH), t
+            continue
+        assert (count, edge) == (159, edge_us), t
+        assert sample == (500_000 if kind == "stuck" else round(t * 1e6)), t
+    # The wheel itself goes on turning: the bank counts on, the reading does not.
+    assert bank.pulses[1] == math.floor(20.0 / PITCH)
+
+
+def test_bad_encoder_faults_are_one_line_errors() -> None:
+    with pytest.raises(FaultSpecError, match="fault 'dead': wheel=0 out of range; wheel"):
+        EncoderFault("dead:wheel=0,at=1")
+    with pytest.raises(FaultSpecError, match="unknown fault kind 'loss'; use one of stuck"):
+        EncoderFault("loss:p=0.1")  # a gateway fault: not the plant's
+    with pytest.raises(FaultSpecError, match="fault 'radius': missing scale"):
+        EncoderFault("radius:wheel=1")
+    bank = _bank(0, 0, 0.0)
+    bank.inject(EncoderFault("stuck:wheel=4,at=1"))
+    with pytest.raises(FaultSpecError, match="one encoder fault per wheel"):
+        bank.inject(EncoderFault("dead:wheel=4,at=2"))
