@@ -12,7 +12,7 @@ Each file is one run of ``firmware.core`` from reset (``core.init(calibration,
 debug=True)``), one tick a line, with the tick's inputs and outputs; the format is in
 tests/vectors/README.md and in every file's header.  The runs (``RUNS`` below):
 
-- closed-loop runs: the scenario of hil/scenarios run in-process exactly as
+- closed-loop runs: the scenario of plant_sim/scenarios run in-process exactly as
   ``wsp sim --controller paper`` runs it (hil.offline.run, hil.paper_controller), the
   core's inputs being the plant's latched encoder readings.  Long runs are cut after
   their first ``max_ticks`` ticks (the file size; the cut is named in the header);
@@ -136,7 +136,7 @@ class Run:
     name: str  # file stem
     kind: str  # "closed_loop" or "synthetic"
     description: str
-    scenario: str = ""  # hil/scenarios name (closed loop)
+    scenario: str = ""  # plant_sim/scenarios name (closed loop)
     initial_speed_kmh: float | None = None  # override of the scenario's (closed loop)
     max_ticks: int | None = None  # cut the run after this many ticks
 
@@ -444,7 +444,7 @@ def header(run: Run, cal: Calibration) -> list[str]:
     ]
     st = core.init(cal, debug=True)
     if run.kind == "closed_loop":
-        what = f"closed loop, scenario {run.scenario} (hil/scenarios/{run.scenario}.toml)"
+        what = f"closed loop, scenario {run.scenario} (plant_sim/scenarios/{run.scenario}.toml)"
         if run.initial_speed_kmh is not None:
             what += f" with initial_speed_kmh = {run.initial_speed_kmh}"
         what += ", as wsp sim --controller paper runs it"
