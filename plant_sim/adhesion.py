@@ -10,6 +10,7 @@ load only, as in the paper.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -40,67 +41,59 @@ def friction_coefficient(p: PolachSet, slip_velocity_mps: float) -> float:
     return p.mu0 * ((1.0 - p.a) * math.exp(-p.b_s_per_m * slip_velocity_mps) + p.a)
 
 
-class CreepLaw:
-    """Eq (6)-(9) for one Polach set on one contact patch: force and slope along creep.
+ForceAndSlope = Callable[[float, float], tuple[float, float]]
+"""(creep, speed m/s) -> (force N, dForce/dcreep N): see `creep_law`."""
 
-    `wheels` wheels share the patch's load (a wheelset is two): the force is theirs
-    together [N], positive when braking, odd in creep; the slope is its derivative
-    with respect to creep [N per unit creep], even in creep, analytic (mu depends on
-    creep through w = |s| v, eq 9). The wheelset integrator needs both at nearly every
-    Newton iterate, so one method computes them together.
+
+def creep_law(p: PolachSet, patch: ContactPatch, wheels: int = 1) -> ForceAndSlope:
+    """Eq (6)-(9) for one Polach set on one contact patch, as a function of (creep, speed).
+
+    It returns (F, dF/ds). `wheels` wheels share the patch's load (a wheelset is two):
+    F is theirs together [N], positive when braking, odd in creep; dF/ds is its
+    derivative with respect to creep [N per unit creep], even in creep, analytic (mu
+    depends on creep through w = |s| v, eq 9). The wheelset integrator needs both at
+    nearly every Newton iterate, so they are computed together; the law is a closure
+    over its constants because the integrator calls it some 10^5 times a run and a
+    closure reads constants faster than a method reads attributes.
     """
+    mu0, a, b, k_a, k_s = p.mu0, p.a, p.b_s_per_m, p.k_a, p.k_s
+    stiffness_n = patch.stiffness_n
+    wheel_load_n = patch.wheel_load_n
+    c = _TWO_OVER_PI * wheel_load_n * wheels  # eq (6) prefactor, all wheels
+    exp, atan = math.exp, math.atan
 
-    __slots__ = ("mu0", "a", "b_s_per_m", "k_a", "k_s", "stiffness_n", "wheel_load_n", "_c")
-
-    def __init__(self, p: PolachSet, patch: ContactPatch, wheels: int = 1) -> None:
-        self.mu0 = p.mu0
-        self.a = p.a
-        self.b_s_per_m = p.b_s_per_m
-        self.k_a = p.k_a
-        self.k_s = p.k_s
-        self.stiffness_n = patch.stiffness_n
-        self.wheel_load_n = patch.wheel_load_n
-        self._c = _TWO_OVER_PI * patch.wheel_load_n * wheels  # eq (6) prefactor, all wheels
-
-    def force_and_slope(self, creep: float, speed_mps: float) -> tuple[float, float]:
-        """(F, dF/ds): F = (2/pi) N mu [kA eps / (1 + (kA eps)^2) + atan(kS eps)] (6),
-        eps = K s / (N mu) (7), mu = mu0 [(1 - A) exp(-B w) + A] (8), w = |s| v (9)."""
-        mu0 = self.mu0
-        a = self.a
-        b = self.b_s_per_m
-        k_a = self.k_a
-        k_s = self.k_s
+    def force_and_slope(creep: float, speed_mps: float) -> tuple[float, float]:
+        # F = (2/pi) N mu [kA eps / (1 + (kA eps)^2) + atan(kS eps)] (6),
+        # eps = K s / (N mu) (7), mu = mu0 [(1 - A) exp(-B w) + A] (8), w = |s| v (9)
         s = creep if creep >= 0.0 else -creep
-        e = math.exp(-b * s * speed_mps)
+        e = exp(-b * s * speed_mps)
         mu = mu0 * ((1.0 - a) * e + a)
         dmu = -mu0 * (1.0 - a) * b * speed_mps * e  # d mu / d s
-        inv = self.stiffness_n / (self.wheel_load_n * mu)  # eps = inv * s
+        inv = stiffness_n / (wheel_load_n * mu)  # eps = inv * s
         eps = inv * s
         ka_eps = k_a * eps
         ks_eps = k_s * eps
         den = 1.0 + ka_eps * ka_eps
-        g = ka_eps / den + math.atan(ks_eps)
-        f = self._c * mu * g
+        g = ka_eps / den + atan(ks_eps)
+        f = c * mu * g
         dg = k_a * (1.0 - ka_eps * ka_eps) / (den * den) + k_s / (1.0 + ks_eps * ks_eps)
         # d eps / d s = inv * (1 - s dmu / mu), as eps = K s / (N mu(s))
-        df = self._c * (dmu * g + mu * dg * inv * (1.0 - s * dmu / mu))
+        df = c * (dmu * g + mu * dg * inv * (1.0 - s * dmu / mu))
         return (f, df) if creep >= 0.0 else (-f, df)
 
-    def force(self, creep: float, speed_mps: float) -> float:
-        """The force alone [N]."""
-        return self.force_and_slope(creep, speed_mps)[0]
+    return force_and_slope
 
 
 def creep_force(p: PolachSet, patch: ContactPatch, creep: float, speed_mps: float) -> float:
     """Eq (6)-(9): longitudinal force of one wheel [N], odd in creep."""
-    return CreepLaw(p, patch).force(creep, speed_mps)
+    return creep_law(p, patch)(creep, speed_mps)[0]
 
 
 def creep_force_and_slope(
     p: PolachSet, patch: ContactPatch, creep: float, speed_mps: float
 ) -> tuple[float, float]:
     """Force of one wheel [N] and its derivative with respect to creep [N per unit creep]."""
-    return CreepLaw(p, patch).force_and_slope(creep, speed_mps)
+    return creep_law(p, patch)(creep, speed_mps)
 
 
 def peak_force(p: PolachSet, patch: ContactPatch, speed_mps: float) -> tuple[float, float]:
@@ -109,12 +102,12 @@ def peak_force(p: PolachSet, patch: ContactPatch, speed_mps: float) -> tuple[flo
     A log-spaced scan then a golden-section refinement; the curve has one maximum
     on (0, 1] for Table 1's sets.
     """
-    force = CreepLaw(p, patch).force
-    best_s, best_f = 1.0, force(1.0, speed_mps)
+    law = creep_law(p, patch)
+    best_s, best_f = 1.0, law(1.0, speed_mps)[0]
     n_scan = 240
     for i in range(n_scan + 1):
         s = 10.0 ** (-5.0 + 5.0 * i / n_scan)
-        f = force(s, speed_mps)
+        f = law(s, speed_mps)[0]
         if f > best_f:
             best_s, best_f = s, f
     lo, hi = best_s / 10 ** (5.0 / n_scan), min(1.0, best_s * 10 ** (5.0 / n_scan))
@@ -122,12 +115,12 @@ def peak_force(p: PolachSet, patch: ContactPatch, speed_mps: float) -> tuple[flo
     for _ in range(60):
         m1 = hi - ratio * (hi - lo)
         m2 = lo + ratio * (hi - lo)
-        if force(m1, speed_mps) >= force(m2, speed_mps):
+        if law(m1, speed_mps)[0] >= law(m2, speed_mps)[0]:
             hi = m2
         else:
             lo = m1
     s = 0.5 * (lo + hi)
-    f = force(s, speed_mps)
+    f = law(s, speed_mps)[0]
     return (f, s) if f >= best_f else (best_f, best_s)
 
 

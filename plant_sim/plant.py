@@ -10,7 +10,7 @@ Integrator, fixed step h (scenario `run.time_step_s`):
 - wheelsets: backward (implicit) Euler on omega, because the creep dynamics are
   stiff (time constant of a few ms at speed, far less near standstill). Each
   wheelset's implicit equation is solved by Newton's method inside a bracket, with
-  the Polach force and its analytic slope dF/ds from `plant_sim.adhesion.CreepLaw`.
+  the Polach force and its analytic slope dF/ds from `plant_sim.adhesion.creep_law`.
   The block brake is a friction torque: it can stop a wheel, never turn it backwards.
 - creep is regularised: s = (v - omega R) / max(v, v_reg), v_reg from the parameters.
 - valve lags, MBP and distributor responses: exact exponential updates.
@@ -32,7 +32,14 @@ from functools import partial
 from typing import NamedTuple
 
 from plant_sim import pneumatics as pn
-from plant_sim.adhesion import ContactPatch, CreepLaw, PeakTable, contact_patch, peak_table
+from plant_sim.adhesion import (
+    ContactPatch,
+    ForceAndSlope,
+    PeakTable,
+    contact_patch,
+    creep_law,
+    peak_table,
+)
 from plant_sim.encoder import EncoderBank
 from plant_sim.params import (
     BOGIE_OF_WHEELSET,
@@ -49,14 +56,14 @@ BAR = pn.BAR
 
 class _WheelsetLaw(NamedTuple):
     """A wheelset's (two wheels') creep law on one rail condition, as the Newton solve
-    unpacks it: mu0 for the bracket, then the law's bound (force, slope) method."""
+    unpacks it: mu0 for the bracket, then (force, slope) of creep and speed."""
 
     mu0: float
-    force_and_slope: Callable[[float, float], tuple[float, float]]
+    force_and_slope: ForceAndSlope
 
     @classmethod
     def of(cls, p: PolachSet, patch: ContactPatch) -> _WheelsetLaw:
-        return cls(p.mu0, CreepLaw(p, patch, wheels=2).force_and_slope)
+        return cls(p.mu0, creep_law(p, patch, wheels=2))
 
 
 class Plant:
