@@ -27,8 +27,6 @@ is min(brake demand, peak adhesion at the current speed), the physical limit.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from functools import partial
 from typing import NamedTuple
 
 from plant_sim import pneumatics as pn
@@ -160,37 +158,8 @@ class Plant:
         vno, vnc = params.wsp_valve.no, params.wsp_valve.nc
         self.k_no = 1.0 - math.exp(-self.h / vno.time_constant_s)
         self.k_nc = 1.0 - math.exp(-self.h / vnc.time_constant_s)
-        # Mass flow [kg/s] through the fully open NO and NC valve: flow(p_up, p_down),
-        # absolute pressures, p_up > p_down; the law the scenario's flow model names.
-        self.valve_flow: tuple[Callable[[float, float], float], ...]
-        if run.flow_model == "iso6358":
-            self.valve_flow = tuple(
-                partial(
-                    pn.iso6358_mass_flow,
-                    v.sonic_conductance_dm3_s_bar,
-                    v.critical_pressure_ratio,
-                    temp_k=self.temp_k,
-                )
-                for v in (vno, vnc)
-            )
-        else:
-            self.valve_flow = tuple(
-                partial(
-                    pn.orifice_mass_flow,
-                    v.discharge_coefficient,
-                    v.orifice_area_mm2 * 1e-6,
-                    temp_k=self.temp_k,
-                    rho_ref=self.p_atm / self.rt,
-                )
-                for v in (vno, vnc)
-            )
-        # Reservoir recharge from the MBP: check valve and choke (ISO 6358, b = 0.5).
-        self._recharge_flow = partial(
-            pn.iso6358_mass_flow,
-            params.air.recharge_conductance_dm3_s_bar,
-            0.5,
-            temp_k=self.temp_k,
-        )
+        self.iso = run.flow_model == "iso6358"
+        self._valves = (vno, vnc)
         tau_apply = (
             bp.emergency_time_constant_s
             if scenario.brake.command == "emergency"
@@ -271,6 +240,22 @@ class Plant:
                 cond = s.condition
         return cond
 
+    def _valve_flow(self, which: int, p_up: float, p_down: float) -> float:
+        """Mass flow [kg/s] through the fully open NO (0) or NC (1) valve, p_up > p_down."""
+        v = self._valves[which]
+        if self.iso:
+            return pn.iso6358_mass_flow(
+                v.sonic_conductance_dm3_s_bar, v.critical_pressure_ratio, p_up, p_down, self.temp_k
+            )
+        return pn.orifice_mass_flow(
+            v.discharge_coefficient,
+            v.orifice_area_mm2 * 1e-6,
+            p_up,
+            p_down,
+            self.temp_k,
+            self.p_atm / self.rt,
+        )
+
     def _step_pneumatics(self) -> None:
         h = self.h
         bp = self.params.brake_pipe
@@ -290,7 +275,7 @@ class Plant:
         )
         k_fill = self._k_fill
         k_rel = self._k_rel
-        flow_no, flow_nc = self.valve_flow
+        valve_flow = self._valve_flow
         rt = self.rt
         p_atm = self.p_atm
         k_no, k_nc = self.k_no, self.k_nc
@@ -318,18 +303,18 @@ class Plant:
             dm = 0.0
             if open_no > 1e-9:
                 if p_src > p_cyl:
-                    flow = open_no * flow_no(p_src, p_cyl) * h
+                    flow = open_no * valve_flow(0, p_src, p_cyl) * h
                     flow = min(flow, cap * (p_src - p_cyl), m_aux[d])
                     m_aux[d] -= flow
                     self.air_drawn_kg += flow
                     dm += flow
                 elif p_cyl > p_src:
-                    flow = open_no * flow_no(p_cyl, p_src) * h
+                    flow = open_no * valve_flow(0, p_cyl, p_src) * h
                     flow = min(flow, cap * (p_cyl - p_src))
                     self.vented_dist_kg += flow
                     dm -= flow
             if open_nc > 1e-9 and p_cyl > p_atm:
-                flow = open_nc * flow_nc(p_cyl, p_atm) * h
+                flow = open_nc * valve_flow(1, p_cyl, p_atm) * h
                 flow = min(flow, cap * (p_cyl - p_atm) + max(0.0, dm))
                 self.vented_wsp_kg += flow
                 dm -= flow
@@ -339,7 +324,16 @@ class Plant:
         for d in range(len(m_aux)):
             p_aux = m_aux[d] * rt / v_aux[d]
             if p_mbp > p_aux:
-                flow = self._recharge_flow(p_mbp, p_aux) * h
+                flow = (
+                    pn.iso6358_mass_flow(
+                        self.params.air.recharge_conductance_dm3_s_bar,
+                        0.5,
+                        p_mbp,
+                        p_aux,
+                        self.temp_k,
+                    )
+                    * h
+                )
                 flow = min(flow, v_aux[d] / rt * (p_mbp - p_aux))
                 m_aux[d] += flow
                 self.recharged_kg += flow
