@@ -122,6 +122,13 @@ class Plant:
         # Brake pipe and distributors
         bp = params.brake_pipe
         self.mbp_g = bp.running_bar_g * BAR
+        self._mbp_running_g = bp.running_bar_g * BAR
+        # The MBP target once braking, when it is constant (a profile is not): gauge Pa
+        self._mbp_command_g = {
+            "none": self._mbp_running_g,
+            "emergency": bp.emergency_bar_g * BAR,
+            "full_service": bp.full_service_bar_g * BAR,
+        }.get(scenario.brake.command)
         regime = (
             params.distributor.regime_p
             if scenario.brake.regime == "P"
@@ -211,15 +218,12 @@ class Plant:
 
     # ---- models ---------------------------------------------------------------
     def mbp_target_g(self) -> float:
-        bp = self.params.brake_pipe
-        cmd = self.scenario.brake
-        if self.n < self.n_brake or cmd.command == "none":
-            return bp.running_bar_g * BAR
-        if cmd.command == "emergency":
-            return bp.emergency_bar_g * BAR
-        if cmd.command == "full_service":
-            return bp.full_service_bar_g * BAR
+        if self.n < self.n_brake:
+            return self._mbp_running_g
+        if self._mbp_command_g is not None:
+            return self._mbp_command_g
         # profile, in time since the brake command
+        cmd = self.scenario.brake
         tb = self.t - cmd.start_s
         pts = cmd.profile
         if tb <= pts[0][0]:
@@ -424,7 +428,7 @@ class Plant:
 
     def step(self) -> None:
         """Advance one time step h."""
-        if self.done:
+        if self.stopped or self.n >= self.n_max:  # done
             return
         h = self.h
         if self.n == self.n_brake:
