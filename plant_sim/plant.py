@@ -7,10 +7,11 @@ valve positions (eq 10); per distributor the auxiliary reservoir air mass; the M
 pressure.
 
 Integrator, fixed step h (scenario `run.time_step_s`):
-- wheelsets: semi-implicit (linearised backward) Euler on omega, with the analytic
-  slope of the Polach force on its stable branch, because the creep dynamics are
-  stiff (time constant of a few ms at speed, far less near standstill). The block
-  brake is a friction torque: it can stop a wheel, never turn it backwards.
+- wheelsets: backward (implicit) Euler on omega, because the creep dynamics are
+  stiff (time constant of a few ms at speed, far less near standstill). Each
+  wheelset's implicit equation is solved by Newton's method inside a bracket, with
+  the Polach force and its analytic slope dF/ds from `plant_sim.adhesion.creep_law`.
+  The block brake is a friction torque: it can stop a wheel, never turn it backwards.
 - creep is regularised: s = (v - omega R) / max(v, v_reg), v_reg from the parameters.
 - valve lags, MBP and distributor responses: exact exponential updates.
 - air masses: explicit Euler with flows clipped so a step never carries a volume
@@ -26,15 +27,41 @@ is min(brake demand, peak adhesion at the current speed), the physical limit.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 from plant_sim import pneumatics as pn
-from plant_sim.adhesion import PeakTable, contact_patch, peak_table
+from plant_sim.adhesion import (
+    ContactPatch,
+    ForceAndSlope,
+    PeakTable,
+    contact_patch,
+    creep_law,
+    peak_table,
+)
 from plant_sim.encoder import EncoderBank
-from plant_sim.params import BOGIE_OF_WHEELSET, G_MPS2, N_BOGIES, N_WHEELSETS, WagonParams
+from plant_sim.params import (
+    BOGIE_OF_WHEELSET,
+    G_MPS2,
+    N_BOGIES,
+    N_WHEELSETS,
+    PolachSet,
+    WagonParams,
+)
 from plant_sim.scenario import Scenario
 
-_TWO_OVER_PI = 2.0 / math.pi
 BAR = pn.BAR
+
+
+class _WheelsetLaw(NamedTuple):
+    """A wheelset's (two wheels') creep law on one rail condition, as the Newton solve
+    unpacks it: mu0 for the bracket, then (force, slope) of creep and speed."""
+
+    mu0: float
+    force_and_slope: ForceAndSlope
+
+    @classmethod
+    def of(cls, p: PolachSet, patch: ContactPatch) -> _WheelsetLaw:
+        return cls(p.mu0, creep_law(p, patch, wheels=2))
 
 
 class Plant:
@@ -58,6 +85,8 @@ class Plant:
 
         # Vehicle
         self.mass = params.wagon.mass_kg
+        self._res_a_mps2 = params.resistance.a_mps2
+        self._res_c_per_m = params.resistance.c_per_m
         self.v = scenario.initial_speed_mps
         self.x = 0.0
         self.x_brake = 0.0
@@ -81,9 +110,10 @@ class Plant:
         self.v_reg = params.contact.creep_regularisation_speed_mps
         self.stretches = scenario.adhesion.stretches()
         self.polach = {c: params.polach(c) for c in ("dry", "degraded")}
+        self._laws = {c: _WheelsetLaw.of(p, self.patch) for c, p in self.polach.items()}
         # one rail condition everywhere: skip the per-wheelset track lookup
-        self._single_polach = (
-            self.polach[self.stretches[0].condition] if len(self.stretches) == 1 else None
+        self._single_law = (
+            self._laws[self.stretches[0].condition] if len(self.stretches) == 1 else None
         )
         self.peaks: dict[str, PeakTable] = {}
         if ideal:
@@ -92,6 +122,13 @@ class Plant:
         # Brake pipe and distributors
         bp = params.brake_pipe
         self.mbp_g = bp.running_bar_g * BAR
+        self._mbp_running_g = bp.running_bar_g * BAR
+        # The MBP target once braking, when it is constant (a profile is not): gauge Pa
+        self._mbp_command_g = {
+            "none": self._mbp_running_g,
+            "emergency": bp.emergency_bar_g * BAR,
+            "full_service": bp.full_service_bar_g * BAR,
+        }.get(scenario.brake.command)
         regime = (
             params.distributor.regime_p
             if scenario.brake.regime == "P"
@@ -181,15 +218,12 @@ class Plant:
 
     # ---- models ---------------------------------------------------------------
     def mbp_target_g(self) -> float:
-        bp = self.params.brake_pipe
-        cmd = self.scenario.brake
-        if self.n < self.n_brake or cmd.command == "none":
-            return bp.running_bar_g * BAR
-        if cmd.command == "emergency":
-            return bp.emergency_bar_g * BAR
-        if cmd.command == "full_service":
-            return bp.full_service_bar_g * BAR
+        if self.n < self.n_brake:
+            return self._mbp_running_g
+        if self._mbp_command_g is not None:
+            return self._mbp_command_g
         # profile, in time since the brake command
+        cmd = self.scenario.brake
         tb = self.t - cmd.start_s
         pts = cmd.profile
         if tb <= pts[0][0]:
@@ -245,49 +279,54 @@ class Plant:
         )
         k_fill = self._k_fill
         k_rel = self._k_rel
+        valve_flow = self._valve_flow
         rt = self.rt
         p_atm = self.p_atm
+        k_no, k_nc = self.k_no, self.k_nc
+        dist_of, wv_limit_g, p_wv_g = self.dist_of, self.wv_limit_g, self.p_wv_g
+        m_aux, v_aux, m_cyl, v_cyl = self.m_aux, self.v_aux, self.m_cyl, self.v_cyl
+        w_no, w_nc, d_no, d_nc = self.w_no, self.w_nc, self.d_no, self.d_nc
         for b in range(N_BOGIES):
-            d = self.dist_of[b]
+            d = dist_of[b]
             # Distributor + weighing valve output, never above its reservoir
-            tgt = min(p_dist, self.wv_limit_g[b])
-            p = self.p_wv_g[b]
+            tgt = min(p_dist, wv_limit_g[b])
+            p = p_wv_g[b]
             p += (tgt - p) * (k_fill if tgt > p else k_rel)
-            p_aux_g = self.m_aux[d] * rt / self.v_aux[d] - p_atm
+            p_aux_g = m_aux[d] * rt / v_aux[d] - p_atm
             if p > p_aux_g:
                 p = max(0.0, p_aux_g)
-            self.p_wv_g[b] = p
+            p_wv_g[b] = p
             # WSP valves: first-order lag on the solenoid command (eq 10)
-            self.d_no[b] += (self.w_no[b] - self.d_no[b]) * self.k_no
-            self.d_nc[b] += (self.w_nc[b] - self.d_nc[b]) * self.k_nc
-            open_no = 1.0 - self.d_no[b]  # NO: normally open, closes when energised
-            open_nc = self.d_nc[b]  # NC: normally closed, opens when energised
-            cap = self.v_cyl[b] / rt  # kg per Pa
-            p_cyl = self.m_cyl[b] * rt / self.v_cyl[b]
+            d_no[b] += (w_no[b] - d_no[b]) * k_no
+            d_nc[b] += (w_nc[b] - d_nc[b]) * k_nc
+            open_no = 1.0 - d_no[b]  # NO: normally open, closes when energised
+            open_nc = d_nc[b]  # NC: normally closed, opens when energised
+            cap = v_cyl[b] / rt  # kg per Pa
+            p_cyl = m_cyl[b] * rt / v_cyl[b]
             p_src = p + p_atm
             dm = 0.0
             if open_no > 1e-9:
                 if p_src > p_cyl:
-                    flow = open_no * self._valve_flow(0, p_src, p_cyl) * h
-                    flow = min(flow, cap * (p_src - p_cyl), self.m_aux[d])
-                    self.m_aux[d] -= flow
+                    flow = open_no * valve_flow(0, p_src, p_cyl) * h
+                    flow = min(flow, cap * (p_src - p_cyl), m_aux[d])
+                    m_aux[d] -= flow
                     self.air_drawn_kg += flow
                     dm += flow
                 elif p_cyl > p_src:
-                    flow = open_no * self._valve_flow(0, p_cyl, p_src) * h
+                    flow = open_no * valve_flow(0, p_cyl, p_src) * h
                     flow = min(flow, cap * (p_cyl - p_src))
                     self.vented_dist_kg += flow
                     dm -= flow
             if open_nc > 1e-9 and p_cyl > p_atm:
-                flow = open_nc * self._valve_flow(1, p_cyl, p_atm) * h
+                flow = open_nc * valve_flow(1, p_cyl, p_atm) * h
                 flow = min(flow, cap * (p_cyl - p_atm) + max(0.0, dm))
                 self.vented_wsp_kg += flow
                 dm -= flow
-            self.m_cyl[b] += dm
+            m_cyl[b] += dm
         # Reservoir recharge from the MBP through a check valve (only when MBP is higher)
         p_mbp = self.mbp_g + p_atm
-        for d in range(len(self.m_aux)):
-            p_aux = self.m_aux[d] * rt / self.v_aux[d]
+        for d in range(len(m_aux)):
+            p_aux = m_aux[d] * rt / v_aux[d]
             if p_mbp > p_aux:
                 flow = (
                     pn.iso6358_mass_flow(
@@ -299,8 +338,8 @@ class Plant:
                     )
                     * h
                 )
-                flow = min(flow, self.v_aux[d] / rt * (p_mbp - p_aux))
-                self.m_aux[d] += flow
+                flow = min(flow, v_aux[d] / rt * (p_mbp - p_aux))
+                m_aux[d] += flow
                 self.recharged_kg += flow
 
     def _wheel_forces_ideal(self) -> float:
@@ -334,46 +373,35 @@ class Plant:
         h = self.h
         v = self.v
         vd = v if v > self.v_reg else self.v_reg
-        k_patch = self.patch.stiffness_n
         n_w = self.patch.wheel_load_n
-        inertia = self.inertia
-        c2 = 4.0 / math.pi * n_w  # two wheels: 2 * (2/pi) * N
         total = 0.0
         rt, p_atm = self.rt, self.p_atm
         p_cyl = [
             max(0.0, m * rt / vol - p_atm) for m, vol in zip(self.m_cyl, self.v_cyl, strict=True)
         ]
-        hj = h / inertia
+        hj = h / self.inertia
         omega = self.omega
+        force = self.force
+        creep = self.creep
+        radius = self.radius
+        i_tot = self.i_tot
+        iterations = 0
         for j in range(N_WHEELSETS):
-            p = self._single_polach or self.polach[self.condition_at(j)]
-            mu0, pa, pb, ka, ks = p.mu0, p.a, p.b_s_per_m, p.k_a, p.k_s
-            r = self.radius[j]
+            mu0, force_and_slope = self._single_law or self._laws[self.condition_at(j)]
+            r = radius[j]
             w = omega[j]
-            t_b = self.i_tot[j] * p_cyl[BOGIE_OF_WHEELSET[j]]
+            t_b = i_tot[j] * p_cyl[BOGIE_OF_WHEELSET[j]]
             lo, hi = 0.0, w + hj * 2.7 * n_w * 2.0 * mu0 * r + 1e-9
             # predictor: explicit step with the previous force, kept inside the bracket
-            x = w + hj * (self.force[j] * r - t_b)
+            x = w + hj * (force[j] * r - t_b)
             if not lo < x < hi:
                 x = w
             f = 0.0
             s = 0.0
             for _ in range(40):
-                self.newton_iterations += 1
+                iterations += 1
                 s = (v - x * r) / vd
-                sa = s if s >= 0.0 else -s
-                e = math.exp(-pb * sa * v)
-                mu = mu0 * ((1.0 - pa) * e + pa)
-                dmu = -mu0 * (1.0 - pa) * pb * v * e
-                inv = k_patch / (n_w * mu)
-                eps = inv * sa
-                ka_eps = ka * eps
-                ks_eps = ks * eps
-                den = 1.0 + ka_eps * ka_eps
-                g = ka_eps / den + math.atan(ks_eps)
-                f = c2 * mu * g
-                if s < 0.0:
-                    f = -f
+                f, df = force_and_slope(s, v)
                 res = x - w - hj * (f * r - t_b)
                 if res > 0.0:
                     hi = x
@@ -381,8 +409,6 @@ class Plant:
                     lo = x
                 if -1e-8 < res < 1e-8:
                     break
-                dg = ka * (1.0 - ka_eps * ka_eps) / (den * den) + ks / (1.0 + ks_eps * ks_eps)
-                df = c2 * (dmu * g + mu * dg * inv * (1.0 - sa * dmu / mu))  # dF/ds
                 slope = 1.0 + hj * df * r * r / vd  # dr/dw'
                 x_new = x - res / slope if slope > 0.0 else 0.5 * (lo + hi)
                 if not lo < x_new < hi:
@@ -393,15 +419,16 @@ class Plant:
             if x <= 0.0 or lo == 0.0 and hi - lo < 1e-12:
                 x = 0.0
                 s = (v - 0.0) / vd
-            self.omega[j] = x
-            self.force[j] = f
-            self.creep[j] = s
+            omega[j] = x
+            force[j] = f
+            creep[j] = s
             total += f
+        self.newton_iterations += iterations
         return total
 
     def step(self) -> None:
         """Advance one time step h."""
-        if self.done:
+        if self.stopped or self.n >= self.n_max:  # done
             return
         h = self.h
         if self.n == self.n_brake:
@@ -414,8 +441,7 @@ class Plant:
             omega0 = list(self.omega)
             total = self._step_wheelsets()
         v = self.v
-        res = self.params.resistance
-        decel = (total + self.mass * (res.a_mps2 + res.c_per_m * v * v)) / self.mass
+        decel = (total + self.mass * (self._res_a_mps2 + self._res_c_per_m * v * v)) / self.mass
         self.accel = -decel
         v_new = v - h * decel
         t0 = self.t
@@ -434,6 +460,8 @@ class Plant:
                 self.omega[j] = self.v * (1.0 - self.creep[j]) / self.radius[j]
         enc = self.encoders
         pitch = enc.pitch_rad
+        pulses = enc.pulses
+        every_step = enc.faulty  # injected faults see every step of every wheel
         theta = self.theta
         omega = self.omega
         for j in range(N_WHEELSETS):
@@ -442,7 +470,7 @@ class Plant:
             th0 = theta[j]
             th1 = th0 + 0.5 * (w0 + w1) * h
             theta[j] = th1
-            if th1 // pitch > enc.pulses[j]:  # an edge in this step (cheap test first)
+            if th1 // pitch > pulses[j] or every_step:  # an edge in this step (cheap test)
                 enc.advance(j, th0, th1, w0, w1, t0, h)
         self.n += 1
         self.t = self.n * h

@@ -1,4 +1,4 @@
-"""Scenario files (TOML, in hil/scenarios/): what one braking run is.
+"""Scenario files (TOML, in plant_sim/scenarios/): what one braking run is.
 
 A scenario names the wagon parameter file, the initial speed, the adhesion (one
 condition or a profile along the track), the brake command, the encoders, and
@@ -10,10 +10,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from can_dbc.topology import SYNC_PERIOD_S
 from plant_sim.errors import ScenarioError
 from plant_sim.tomlfields import from_table, read_toml
 
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "hil" / "scenarios"
+SCENARIO_DIR = Path(__file__).with_name("scenarios")
 CONDITIONS = ("dry", "degraded")
 BRAKE_COMMANDS = ("emergency", "full_service", "profile", "none")
 FLOW_MODELS = ("iso6358", "orifice")
@@ -164,7 +165,7 @@ class Scenario:
             ("encoders.sample_period_s", self.encoders.sample_period_s),
             ("run.valve_latency_s", self.run.valve_latency_s),
             ("run.record_period_s", self.run.record_period_s),
-            ("controller tick 0.1 s", 0.1),
+            (f"controller tick {SYNC_PERIOD_S} s", SYNC_PERIOD_S),
         ):
             n = period / h
             if abs(n - round(n)) > 1e-6:
@@ -190,7 +191,7 @@ def list_scenarios() -> list[str]:
 
 
 def load_scenario(name_or_path: str, **overrides: float | str) -> Scenario:
-    """Load a scenario by name (hil/scenarios/NAME.toml) or path. Raises ScenarioError.
+    """Load a scenario by name (plant_sim/scenarios/NAME.toml) or path. Raises ScenarioError.
 
     `overrides` replace keys of the [run] table (e.g. time_step_s=0.0025).
     """
