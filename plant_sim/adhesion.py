@@ -10,6 +10,7 @@ load only, as in the paper.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -40,41 +41,59 @@ def friction_coefficient(p: PolachSet, slip_velocity_mps: float) -> float:
     return p.mu0 * ((1.0 - p.a) * math.exp(-p.b_s_per_m * slip_velocity_mps) + p.a)
 
 
+ForceAndSlope = Callable[[float, float], tuple[float, float]]
+"""(creep, speed m/s) -> (force N, dForce/dcreep N): see `creep_law`."""
+
+
+def creep_law(p: PolachSet, patch: ContactPatch, wheels: int = 1) -> ForceAndSlope:
+    """Eq (6)-(9) for one Polach set on one contact patch, as a function of (creep, speed).
+
+    It returns (F, dF/ds). `wheels` wheels share the patch's load (a wheelset is two):
+    F is theirs together [N], positive when braking, odd in creep; dF/ds is its
+    derivative with respect to creep [N per unit creep], even in creep, analytic (mu
+    depends on creep through w = |s| v, eq 9). The wheelset integrator needs both at
+    nearly every Newton iterate, so they are computed together; the law is a closure
+    over its constants because the integrator calls it some 10^5 times a run and a
+    closure reads constants faster than a method reads attributes.
+    """
+    mu0, a, b, k_a, k_s = p.mu0, p.a, p.b_s_per_m, p.k_a, p.k_s
+    stiffness_n = patch.stiffness_n
+    wheel_load_n = patch.wheel_load_n
+    c = _TWO_OVER_PI * wheel_load_n * wheels  # eq (6) prefactor, all wheels
+    exp, atan = math.exp, math.atan
+
+    def force_and_slope(creep: float, speed_mps: float) -> tuple[float, float]:
+        # F = (2/pi) N mu [kA eps / (1 + (kA eps)^2) + atan(kS eps)] (6),
+        # eps = K s / (N mu) (7), mu = mu0 [(1 - A) exp(-B w) + A] (8), w = |s| v (9)
+        s = creep if creep >= 0.0 else -creep
+        e = exp(-b * s * speed_mps)
+        mu = mu0 * ((1.0 - a) * e + a)
+        dmu = -mu0 * (1.0 - a) * b * speed_mps * e  # d mu / d s
+        inv = stiffness_n / (wheel_load_n * mu)  # eps = inv * s
+        eps = inv * s
+        ka_eps = k_a * eps
+        ks_eps = k_s * eps
+        den = 1.0 + ka_eps * ka_eps
+        g = ka_eps / den + atan(ks_eps)
+        f = c * mu * g
+        dg = k_a * (1.0 - ka_eps * ka_eps) / (den * den) + k_s / (1.0 + ks_eps * ks_eps)
+        # d eps / d s = inv * (1 - s dmu / mu), as eps = K s / (N mu(s))
+        df = c * (dmu * g + mu * dg * inv * (1.0 - s * dmu / mu))
+        return (f, df) if creep >= 0.0 else (-f, df)
+
+    return force_and_slope
+
+
 def creep_force(p: PolachSet, patch: ContactPatch, creep: float, speed_mps: float) -> float:
     """Eq (6)-(9): longitudinal force of one wheel [N], odd in creep."""
-    s = abs(creep)
-    n = patch.wheel_load_n
-    mu = friction_coefficient(p, s * speed_mps)
-    eps = patch.stiffness_n * s / (n * mu)
-    ka_eps = p.k_a * eps
-    f = _TWO_OVER_PI * n * mu * (ka_eps / (1.0 + ka_eps * ka_eps) + math.atan(p.k_s * eps))
-    return f if creep >= 0.0 else -f
+    return creep_law(p, patch)(creep, speed_mps)[0]
 
 
 def creep_force_and_slope(
     p: PolachSet, patch: ContactPatch, creep: float, speed_mps: float
 ) -> tuple[float, float]:
-    """Force [N] and its derivative with respect to creep [N per unit creep].
-
-    The slope is analytic (mu depends on creep through w = |s| v), used by the
-    semi-implicit wheelset update.
-    """
-    s = abs(creep)
-    n = patch.wheel_load_n
-    k = patch.stiffness_n
-    e = math.exp(-p.b_s_per_m * s * speed_mps)
-    mu = p.mu0 * ((1.0 - p.a) * e + p.a)
-    dmu = -p.mu0 * (1.0 - p.a) * p.b_s_per_m * speed_mps * e  # d mu / d s
-    eps = k * s / (n * mu)
-    deps = (k / (n * mu)) * (1.0 - s * dmu / mu)
-    ka_eps = p.k_a * eps
-    ks_eps = p.k_s * eps
-    den = 1.0 + ka_eps * ka_eps
-    g = ka_eps / den + math.atan(ks_eps)
-    dg = p.k_a * (1.0 - ka_eps * ka_eps) / (den * den) + p.k_s / (1.0 + ks_eps * ks_eps)
-    f = _TWO_OVER_PI * n * mu * g
-    df = _TWO_OVER_PI * n * (dmu * g + mu * dg * deps)
-    return (f, df) if creep >= 0.0 else (-f, df)
+    """Force of one wheel [N] and its derivative with respect to creep [N per unit creep]."""
+    return creep_law(p, patch)(creep, speed_mps)
 
 
 def peak_force(p: PolachSet, patch: ContactPatch, speed_mps: float) -> tuple[float, float]:
@@ -83,11 +102,12 @@ def peak_force(p: PolachSet, patch: ContactPatch, speed_mps: float) -> tuple[flo
     A log-spaced scan then a golden-section refinement; the curve has one maximum
     on (0, 1] for Table 1's sets.
     """
-    best_s, best_f = 1.0, creep_force(p, patch, 1.0, speed_mps)
+    law = creep_law(p, patch)
+    best_s, best_f = 1.0, law(1.0, speed_mps)[0]
     n_scan = 240
     for i in range(n_scan + 1):
         s = 10.0 ** (-5.0 + 5.0 * i / n_scan)
-        f = creep_force(p, patch, s, speed_mps)
+        f = law(s, speed_mps)[0]
         if f > best_f:
             best_s, best_f = s, f
     lo, hi = best_s / 10 ** (5.0 / n_scan), min(1.0, best_s * 10 ** (5.0 / n_scan))
@@ -95,12 +115,12 @@ def peak_force(p: PolachSet, patch: ContactPatch, speed_mps: float) -> tuple[flo
     for _ in range(60):
         m1 = hi - ratio * (hi - lo)
         m2 = lo + ratio * (hi - lo)
-        if creep_force(p, patch, m1, speed_mps) >= creep_force(p, patch, m2, speed_mps):
+        if law(m1, speed_mps)[0] >= law(m2, speed_mps)[0]:
             hi = m2
         else:
             lo = m1
     s = 0.5 * (lo + hi)
-    f = creep_force(p, patch, s, speed_mps)
+    f = law(s, speed_mps)[0]
     return (f, s) if f >= best_f else (best_f, best_s)
 
 

@@ -28,7 +28,8 @@ TABLE1 = {
     "dry": (0.42, 0.6, 0.59, 0.43, 0.42),
     "degraded": (0.08, 0.38, 0.13, 0.4, 0.20),
 }
-# Contact values of plant_sim/params/loaded.toml (physics.md): G, c11, a_ref, b_ref, N_ref.
+# Contact values of plant_sim/params/base/sdggmrss.toml (docs/physics.md, Wheel-rail
+# contact): G, c11, a_ref, b_ref, N_ref.
 G_PA = 8.2e10
 C11 = 4.5
 A_REF_M = 0.0072
