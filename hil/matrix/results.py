@@ -50,6 +50,8 @@ SIM_JSON_KEYS = (
 KEY_COLUMNS = ("case", "controller", "calibration")
 _LEAD = (*KEY_COLUMNS, *AXIS_NAMES, "wheel_radius_mm")
 COLUMNS = (*_LEAD, *(k for k in SIM_JSON_KEYS if k not in _LEAD))
+# Read back as text: the keys and axis values (canonical spellings), the names and
+# paths; `valve_latency_s` is an axis and a `wsp sim --json` number, read as a number.
 TEXT_COLUMNS = frozenset((*_LEAD, "scenario", "scenario_file", "parameter_file", "flow_model")) - {
     "valve_latency_s"
 }
