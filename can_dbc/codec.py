@@ -128,18 +128,23 @@ _CRC_INIT = Crc8Autosar.initvalue()
 _CRC_XOR_OUT = Crc8Autosar.xor_output()
 
 
-def e2e_crc(payload: bytes | bytearray | memoryview, data_id: int) -> int:
+def e2e_crc(
+    payload: bytes | bytearray | memoryview,
+    data_id: int,
+    _table: tuple[int, ...] = _CRC_TABLE,
+    _init: int = _CRC_INIT,
+    _xor_out: int = _CRC_XOR_OUT,
+) -> int:
     """E2E Profile 2 CRC of a payload: CRC-8/AUTOSAR over ``payload[1:]`` then ``data_id``.
 
     Byte 0 (where the CRC goes) is not covered. Equal to
-    ``cantools.autosar.end_to_end.compute_profile2_crc(payload, data_id)``.
+    ``cantools.autosar.end_to_end.compute_profile2_crc(payload, data_id)``. The table
+    and constants are bound as defaults (local reads): replay checks every frame here.
     """
-    table = _CRC_TABLE
-    crc = _CRC_INIT
+    crc = _init
     for byte in payload[1:]:
-        crc = table[crc ^ byte]
-    crc = table[crc ^ (data_id & 0xFF)]
-    return crc ^ _CRC_XOR_OUT
+        crc = _table[crc ^ byte]
+    return _table[crc ^ (data_id & 0xFF)] ^ _xor_out
 
 
 # --------------------------------------------------------------------------- codec
