@@ -101,6 +101,16 @@ class SyncReader:
         """Sync.Tick of one payload."""
         return self.tick_field.read(data)
 
+    def wrap_tick(self, k: int) -> int:
+        """Tick number k as the Tick signal carries it (modulo its width)."""
+        return k & self.tick_field.mask
+
+    def signals(self, k: int, sim_time_s: float) -> dict[str, int]:
+        """The signal values of the Sync for tick k at plant time ``sim_time_s`` (for
+        ``Codec.encode``): Tick wrapped to its width, SimTime in the DBC's unit."""
+        sim = int(round(sim_time_s * self._per_second / self._scale))
+        return {"Tick": self.wrap_tick(k), "SimTime": sim & self.time_field.mask}
+
     def sim_time_s(self, data: bytes | bytearray) -> float | None:
         """Sync.SimTime of one payload in seconds; ``None`` for a payload too short."""
         if len(data) < self.length:

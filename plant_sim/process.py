@@ -40,6 +40,7 @@ import can
 
 from can_dbc import SYNC_PERIOD_S, AliveCounterChecker, Codec, FrameError
 from can_dbc.bus import BusIO, BusOpenError, add_bus_arguments, enlarge_receive_buffer, open_bus
+from can_dbc.raw import SyncReader
 from plant_sim.encoder import EncoderFault
 from plant_sim.errors import PlantInputError
 from plant_sim.faultspec import FaultSpecError
@@ -77,6 +78,7 @@ class PlantNode:
         # E2E MaxDeltaCounter 3: a command after one or two lost ones is still fresh.
         self.counters = AliveCounterChecker(max_delta=3)
         self.valve_id = self.codec.frame_id("ValveCommand")
+        self.sync = SyncReader()
         h = plant.h
         self.n_tick = int(round(SYNC_PERIOD_S / h))
         self.n_latency = int(round(plant.scenario.run.valve_latency_s / h))
@@ -162,7 +164,7 @@ class PlantNode:
         )
 
     def send_sync(self, k: int) -> None:
-        self._send("Sync", {"Tick": k & 0xFFFF, "SimTime": int(round(self.plant.t * 1000))})
+        self._send("Sync", self.sync.signals(k, self.plant.t))
 
     # ---- frames in
     def take_command(self, msg: can.Message) -> tuple[int, list[int], list[int]] | None:
@@ -232,7 +234,7 @@ class PlantNode:
             if msg is None:
                 continue
             cmd = self.take_command(msg)
-            if cmd is not None and cmd[0] == (k & 0xFFFF):
+            if cmd is not None and cmd[0] == self.sync.wrap_tick(k):
                 self._accept(cmd[1], cmd[2])
                 return True
         self.missed_commands += 1

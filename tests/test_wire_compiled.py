@@ -115,3 +115,17 @@ def test_board_filters_pass_what_the_board_receives() -> None:
     ids = [f["can_id"] for f in board_filters()]
     assert ids == [0x010, 0x101, 0x102, 0x103, 0x104, 0x105, 0x106]
     assert all(f["can_mask"] == 0x7FF and not f["extended"] for f in board_filters())
+
+
+def test_sync_signals_wrap_the_tick_and_carry_time_in_milliseconds() -> None:
+    """Sync.Tick is 16 bits wide and Sync.SimTime is in ms (wsp.dbc): tick 65 541 goes
+    out as 5, and 12.345 s of plant time as 12 345."""
+    from can_dbc import Codec
+    from can_dbc.raw import SyncReader
+
+    sync = SyncReader()
+    assert sync.wrap_tick(65_536 + 5) == 5 and sync.wrap_tick(65_535) == 65_535
+    sig = sync.signals(65_541, 12.345)
+    assert sig == {"Tick": 5, "SimTime": 12_345}
+    data = Codec().encode("Sync", sig)
+    assert sync.tick(data) == 5 and sync.sim_time_s(data) == 12.345
