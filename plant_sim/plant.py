@@ -109,7 +109,7 @@ class Plant:
         self.patch = contact_patch(params.contact, wheel_load)
         self.v_reg = params.contact.creep_regularisation_speed_mps
         self.stretches = scenario.adhesion.stretches()
-        self.polach = {c: params.polach(c) for c in ("dry", "degraded")}
+        self.polach = {c: scenario.adhesion.scaled(params.polach(c)) for c in ("dry", "degraded")}
         self._laws = {c: _WheelsetLaw.of(p, self.patch) for c, p in self.polach.items()}
         # one rail condition everywhere: skip the per-wheelset track lookup
         self._single_law = (

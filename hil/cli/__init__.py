@@ -13,7 +13,7 @@ import sys
 from hil.errors import UserError
 from plant_sim.errors import PlantInputError
 
-SUBCOMMANDS = ("sim", "hil", "replay", "play", "report", "faults")
+SUBCOMMANDS = ("sim", "hil", "replay", "play", "report", "faults", "matrix", "sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:
