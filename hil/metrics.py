@@ -18,6 +18,24 @@ def _finite_or_none(x: float) -> float | None:
     return None if (x is None or not math.isfinite(x)) else float(x)
 
 
+METRIC_KEYS = (
+    "stopped",
+    "stopping_distance_m",
+    "stopping_time_s",
+    "ideal_stopping_distance_m",
+    "adhesion_utilisation",
+    "locked_time_s",
+    "first_lock_s",
+    "max_creep",
+    "valve_cycles",
+    "time_out_of_fill_s",
+    "air_consumed_nl",
+    "min_aux_reservoir_bar",
+    "max_cylinder_bar",
+)
+"""The keys of `compute_metrics`, in order (the columns of a matrix's results.csv)."""
+
+
 def compute_metrics(s: Series, ideal_stopping_distance_m: float) -> dict[str, Any]:
     """Stopping figures, lock figures, valve and air figures of one run.
 

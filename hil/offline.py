@@ -171,15 +171,31 @@ def simulate(
         else run(params, sc, make_controller(controller, sc, calibration))
     )
     metrics = compute_metrics(res.series, ideal.series.stopping_distance_m)
-    metrics.update(
-        {
-            "controller": controller,
-            "scenario": sc.name,
-            "scenario_file": sc.source_path,
-            "parameter_file": params.source_path,
-            "time_step_s": sc.run.time_step_s,
-            "flow_model": sc.run.flow_model,
-            "valve_latency_s": sc.run.valve_latency_s,
-        }
-    )
+    metrics.update(run_description(sc, params, controller))
     return Simulation(res, metrics)
+
+
+RUN_DESCRIPTION_KEYS = (
+    "controller",
+    "scenario",
+    "scenario_file",
+    "parameter_file",
+    "time_step_s",
+    "flow_model",
+    "valve_latency_s",
+)
+"""The keys `run_description` adds to a run's metrics in `wsp sim --json`, in order."""
+
+
+def run_description(sc: Scenario, params: WagonParams, controller: str) -> dict[str, Any]:
+    """What a run was: controller, scenario and parameter files, integration settings."""
+    values = (
+        controller,
+        sc.name,
+        sc.source_path,
+        params.source_path,
+        sc.run.time_step_s,
+        sc.run.flow_model,
+        sc.run.valve_latency_s,
+    )
+    return dict(zip(RUN_DESCRIPTION_KEYS, values, strict=True))

@@ -124,3 +124,17 @@ def test_make_controller() -> None:
     assert make_controller("off", sc) is None and make_controller("ideal", sc) is None
     with pytest.raises(ValueError, match="'fuzzy' unknown"):
         make_controller("fuzzy", sc)
+
+
+def test_sim_json_keys_are_the_metric_keys_then_the_run_description() -> None:
+    """results.csv's columns are derived from these two lists: a metric added to
+    compute_metrics without its key (or a description key dropped) fails here."""
+    from hil.metrics import METRIC_KEYS
+    from hil.offline import RUN_DESCRIPTION_KEYS, simulate
+    from plant_sim.params import load_params
+    from plant_sim.scenario import load_scenario
+
+    sc = load_scenario("dry-loaded-30")
+    metrics = simulate(sc, load_params(sc.wagon), "off").metrics
+    assert tuple(metrics) == (*METRIC_KEYS, *RUN_DESCRIPTION_KEYS)
+    assert metrics["controller"] == "off" and metrics["scenario"] == "dry-loaded-30"

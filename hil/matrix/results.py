@@ -23,30 +23,11 @@ from hil.matrix.cases import Case
 from hil.matrix.errors import MatrixError
 from hil.matrix.runner import RunRecord
 from hil.matrix.schedule import RunKey
+from hil.metrics import METRIC_KEYS
+from hil.offline import RUN_DESCRIPTION_KEYS
 
-# The keys of `wsp sim --json` (hil.metrics.compute_metrics and the run's description).
-SIM_JSON_KEYS = (
-    "stopped",
-    "stopping_distance_m",
-    "stopping_time_s",
-    "ideal_stopping_distance_m",
-    "adhesion_utilisation",
-    "locked_time_s",
-    "first_lock_s",
-    "max_creep",
-    "valve_cycles",
-    "time_out_of_fill_s",
-    "air_consumed_nl",
-    "min_aux_reservoir_bar",
-    "max_cylinder_bar",
-    "controller",
-    "scenario",
-    "scenario_file",
-    "parameter_file",
-    "time_step_s",
-    "flow_model",
-    "valve_latency_s",
-)
+# The keys of `wsp sim --json`: the metrics, then the run's description.
+SIM_JSON_KEYS = (*METRIC_KEYS, *RUN_DESCRIPTION_KEYS)
 KEY_COLUMNS = ("case", "controller", "calibration")
 _LEAD = (*KEY_COLUMNS, *AXIS_NAMES, "wheel_radius_mm")
 COLUMNS = (*_LEAD, *(k for k in SIM_JSON_KEYS if k not in _LEAD))

@@ -18,7 +18,7 @@ from firmware.calibration import Calibration
 from hil.matrix.build import build_case, radii_text
 from hil.matrix.cases import Case
 from hil.metrics import compute_metrics
-from hil.offline import RunResult, ValveController, run
+from hil.offline import RunResult, ValveController, run, run_description
 from hil.paper_controller import PaperController
 from plant_sim.params import WagonParams
 from plant_sim.scenario import Scenario
@@ -74,17 +74,7 @@ def _metrics(
     res: RunResult, ideal_m: float, sc: Scenario, params: WagonParams, controller: str
 ) -> dict[str, Any]:
     metrics = compute_metrics(res.series, ideal_m)
-    metrics.update(
-        {
-            "controller": controller,
-            "scenario": sc.name,
-            "scenario_file": sc.source_path,
-            "parameter_file": params.source_path,
-            "time_step_s": sc.run.time_step_s,
-            "flow_model": sc.run.flow_model,
-            "valve_latency_s": sc.run.valve_latency_s,
-        }
-    )
+    metrics.update(run_description(sc, params, controller))
     return metrics
 
 
