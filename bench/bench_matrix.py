@@ -4,11 +4,13 @@ cluster, with 1 and 2 workers each, in one run.
 Usage: .venv/bin/python bench/bench_matrix.py [--matrix smoke] [--sample N]
        [--repeats 3] [--controllers off,paper,ideal]
 
-For each executor and worker count: the executor is started and warmed (every worker
-has imported the runner), then the matrix's runs are executed `--repeats` times
-(hil.matrix.schedule.execute, the ideal reference first, then the controllers, as
-`wsp matrix` does; no CSV is written); the figure is runs per wall second, median of
-the repeats, and the scaling is the 2-worker figure over the 1-worker one. The Dask
+The four executors (pool and Dask, 1 and 2 workers) are started and warmed first (every
+worker has imported the runner); then each of `--repeats` rounds runs the matrix once
+on every executor, in an order rotated from round to round, so that a change of the
+machine's speed falls on all four alike (hil.matrix.schedule.execute, the ideal
+reference first, then the controllers, as `wsp matrix` does; no CSV is written). The
+figure is runs per wall second, median of the rounds, and the scaling is the 2-worker
+figure over the 1-worker one. The Dask
 cluster listens on loopback only. Wall-clock: another load on the machine lowers the
 figures and the scaling (with other processes on both cores, 2 workers cannot get
 2 cores): each repeat prints the 1-minute load average beside its time, and the CPU
@@ -23,12 +25,11 @@ another in this process, and the whole matrix's CPU time projected from them.
 from __future__ import annotations
 
 import argparse
-import functools
+import contextlib
 import os
 import statistics
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
 
@@ -69,33 +70,68 @@ def _cpu_s() -> float:
     return total
 
 
-def measure(make: Callable[[], Executor], workers: int, args: argparse.Namespace) -> Figures:
+class Setup(NamedTuple):
+    label: str  # executor kind
+    workers: int
+    executor: Executor
+
+
+def run_once(setup: Setup, args: argparse.Namespace) -> tuple[float, float]:
+    """The matrix's runs once on `setup`: (wall s, CPU s of every process)."""
     spec = load_matrix(args.matrix)
     cases = spec.cases(SampleSpec(args.sample, 0) if args.sample else None)
     todo = pending_runs(cases, parse_controllers(args.controllers), ())
     n_runs = sum(len(v) for v in todo.values())
-    ex = make()
-    try:
-        for f in [ex.submit(_warm, None) for _ in range(2 * workers)]:
-            f.result()
-        rates, cpus, cores = [], [], []
-        for _ in range(args.repeats):
-            c0, t0 = _cpu_s(), time.perf_counter()
-            done = execute(ex, cases, todo, spec.name, lambda rec: None)
-            wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
-            assert done == n_runs
-            rates.append(n_runs / wall)
-            cpus.append(cpu / n_runs)
-            cores.append(cpu / wall)
-            load = os.getloadavg()[0]
-            print(
-                f"  {ex.description}: {n_runs} runs in {wall:.1f} s, {cpu:.1f} CPU s "
-                f"({cpu / wall:.2f} cores; load average {load:.1f})",
-                flush=True,
-            )
-    finally:
-        ex.close()
-    return Figures(statistics.median(rates), statistics.median(cpus), statistics.median(cores))
+    c0, t0 = _cpu_s(), time.perf_counter()
+    done = execute(setup.executor, cases, todo, spec.name, lambda rec: None)
+    wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
+    if done != n_runs:
+        raise SystemExit(f"error: {setup.executor.description} finished {done} of {n_runs} runs")
+    print(
+        f"  {setup.executor.description}: {n_runs} runs in {wall:.1f} s, {cpu:.1f} CPU s "
+        f"({cpu / wall:.2f} cores; load average {os.getloadavg()[0]:.1f})",
+        flush=True,
+    )
+    return wall, cpu
+
+
+def measure_all(args: argparse.Namespace) -> dict[str, dict[int, Figures]]:
+    """Every executor started and warmed first, then the repeats interleaved (each
+    repeat runs every executor once, in an order rotated by one from the last), so a
+    change of the machine's speed during the bench falls on all four alike."""
+    spec = load_matrix(args.matrix)
+    cases = spec.cases(SampleSpec(args.sample, 0) if args.sample else None)
+    todo = pending_runs(cases, parse_controllers(args.controllers), ())
+    n_runs = sum(len(v) for v in todo.values())
+    with contextlib.ExitStack() as stack:
+        setups: list[Setup] = []
+        for n in (1, 2):
+            pool = PoolExecutor(n)
+            stack.callback(pool.close)
+            setups.append(Setup("process pool", n, pool))
+        for n in (1, 2):
+            address = stack.enter_context(local_cluster(n))
+            dask = DaskExecutor(address)
+            stack.callback(dask.close)
+            setups.append(Setup("Dask (local)", n, dask))
+        for s in setups:
+            for f in [s.executor.submit(_warm, None) for _ in range(2 * s.workers)]:
+                f.result()
+        samples: dict[int, list[tuple[float, float]]] = {i: [] for i in range(len(setups))}
+        for r in range(args.repeats):
+            order = [(i + r) % len(setups) for i in range(len(setups))]
+            for i in order:
+                samples[i].append(run_once(setups[i], args))
+    results: dict[str, dict[int, Figures]] = {"process pool": {}, "Dask (local)": {}}
+    for i, s in enumerate(setups):
+        walls = [w for w, _ in samples[i]]
+        cpus = [c for _, c in samples[i]]
+        results[s.label][s.workers] = Figures(
+            statistics.median(n_runs / w for w in walls),
+            statistics.median(c / n_runs for c in cpus),
+            statistics.median(c / w for w, c in samples[i]),
+        )
+    return results
 
 
 def cpu_estimate(args: argparse.Namespace) -> None:
@@ -146,12 +182,7 @@ def main() -> int:
     if args.cpu_sample:
         cpu_estimate(args)
         return 0
-    results: dict[str, dict[int, Figures]] = {"process pool": {}, "Dask (local)": {}}
-    for n in (1, 2):
-        results["process pool"][n] = measure(functools.partial(PoolExecutor, n), n, args)
-    for n in (1, 2):
-        with local_cluster(n) as address:
-            results["Dask (local)"][n] = measure(functools.partial(DaskExecutor, address), n, args)
+    results = measure_all(args)
     print(f"\nmatrix {args.matrix}, controllers {args.controllers}, median of {args.repeats}")
     print(
         f"{'executor':<14}{'1 worker':>14}{'2 workers':>14}{'scaling':>9}"
