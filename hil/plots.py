@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -16,6 +17,23 @@ from plant_sim.adhesion import contact_patch, creep_force  # noqa: E402
 from plant_sim.params import G_MPS2, WagonParams  # noqa: E402
 
 BOGIE_NAMES = ("bogie 1 (extremity)", "bogie 2 (middle)", "bogie 3 (extremity)")
+DPI = 110  # every PNG the project writes: about 1000 px across at the figure sizes here
+
+
+def dress(ax: Any, fontsize: int = 8, **legend: Any) -> None:
+    """The grid and legend every axes of these figures has."""
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=fontsize, **legend)
+
+
+def save_figure(fig: Any, path: Path, tight: bool = True) -> Path:
+    """Lay out (unless ``tight`` is False: a figure with a colour bar lays itself
+    out), write the PNG and free the figure; returns ``path``."""
+    if tight:
+        fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
 
 
 def fig8_adhesion(params: WagonParams, path: Path) -> Path:
@@ -33,12 +51,8 @@ def fig8_adhesion(params: WagonParams, path: Path) -> Path:
         ax.set_title(f"Polach, {cond} (Table 1)")
         ax.set_xlabel("longitudinal creep [%]")
         ax.set_ylabel("adhesion coefficient F/N [-]")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+        dress(ax)
+    return save_figure(fig, path)
 
 
 def fig9_speeds(s: Series, path: Path, title: str) -> Path:
@@ -50,12 +64,8 @@ def fig9_speeds(s: Series, path: Path, title: str) -> Path:
     ax.set_xlabel("time [s]")
     ax.set_ylabel("speed [km/h]")
     ax.set_title(title)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    dress(ax, ncol=2)
+    return save_figure(fig, path)
 
 
 def fig11_pressures(s: Series, path: Path, title: str, reference: Series | None = None) -> Path:
@@ -79,10 +89,7 @@ def fig11_pressures(s: Series, path: Path, title: str, reference: Series | None 
         ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper right")
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def fig11_air(runs: dict[str, Series], path: Path, title: str) -> Path:
@@ -104,13 +111,9 @@ def fig11_air(runs: dict[str, Series], path: Path, title: str) -> Path:
     axes[3].set_ylabel("pressure [bar g]")
     axes[3].set_xlabel("time [s]")
     for ax in axes:
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="upper right")
+        dress(ax, 7, loc="upper right")
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def fig12_decel_distance(runs: dict[str, Series], path: Path, title: str) -> Path:
@@ -125,13 +128,9 @@ def fig12_decel_distance(runs: dict[str, Series], path: Path, title: str) -> Pat
     a2.set_ylabel("distance since brake command [m]")
     a2.set_xlabel("time [s]")
     for a in (a1, a2):
-        a.grid(True, alpha=0.3)
-        a.legend(fontsize=8)
+        dress(a)
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def write_run_plots(

@@ -13,13 +13,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from hil.matrix.summary import label_of, with_off_figures  # noqa: E402
+from hil.matrix.summary import label_of, with_off_figures
+from hil.plots import dress, plt, save_figure
 
 
 def _groups(rows: Sequence[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
@@ -73,9 +70,7 @@ def fig_utilisation(rows: Sequence[dict[str, Any]], path: Path) -> Path:
     if image is not None:
         fig.colorbar(image, ax=axes[0].tolist(), label="median adhesion utilisation")
     fig.suptitle("Adhesion utilisation over speed x adhesion")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, tight=False)
 
 
 def fig_distance_ratio(rows: Sequence[dict[str, Any]], path: Path) -> Path:
@@ -96,12 +91,8 @@ def fig_distance_ratio(rows: Sequence[dict[str, Any]], path: Path) -> Path:
     ax.set_xlabel("case (in id order)")
     ax.set_ylabel("stopping distance / WSP-off's [-]")
     ax.set_title("Stopping distance relative to WSP-off, per run")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    dress(ax)
+    return save_figure(fig, path)
 
 
 def fig_air(rows: Sequence[dict[str, Any]], path: Path) -> Path:
@@ -115,12 +106,8 @@ def fig_air(rows: Sequence[dict[str, Any]], path: Path) -> Path:
     ax.set_xlabel("adhesion utilisation [-]")
     ax.set_ylabel("air consumed [NL]")
     ax.set_title("Air against adhesion utilisation, per run")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    dress(ax)
+    return save_figure(fig, path)
 
 
 def write_figures(rows: Sequence[dict[str, Any]], out_dir: Path) -> list[Path]:
