@@ -14,6 +14,7 @@ from hil.matrix.controllers import parse_controllers
 from hil.matrix.errors import MatrixError
 from hil.matrix.executors import Executor, make_executor
 from hil.matrix.programme import ProgrammeResult, run_programme
+from hil.matrix.runner import ControllerRun
 from hil.matrix.spec import MatrixSpec, SampleSpec, load_matrix
 from hil.matrix.summary import format_markdown
 
@@ -62,6 +63,31 @@ def executor_factory(args: argparse.Namespace) -> Callable[[], Executor]:
     return lambda: make_executor(args.workers, args.dask)
 
 
+def run_selection(
+    args: argparse.Namespace,
+    spec: MatrixSpec,
+    cases: list[Case],
+    controllers: list[ControllerRun],
+    identity: dict[str, Any],
+    figures: bool,
+) -> ProgrammeResult:
+    """The runs of ``controllers`` on ``cases`` into ``--out``, on the executor the
+    arguments name, resumed if ``--resume``; progress on standard error."""
+    if args.out is None:
+        raise MatrixError("--out: missing; give the output folder")
+    return run_programme(
+        spec,
+        cases,
+        controllers,
+        args.out,
+        executor_factory(args),
+        resume=args.resume,
+        identity=identity,
+        progress_stream=sys.stderr,
+        figures=figures,
+    )
+
+
 def add_subparser(sub: Any) -> None:
     p = sub.add_parser("matrix", help="run a scenario matrix on every controller")
     add_selection_arguments(p)
@@ -91,18 +117,6 @@ def main(args: argparse.Namespace) -> int:
             print(f"{c.id}  {c.describe()}")
         return 0
     controllers = parse_controllers(args.controller)
-    if args.out is None:
-        raise MatrixError("--out: missing; give the output folder")
-    result = run_programme(
-        spec,
-        cases,
-        controllers,
-        args.out,
-        executor_factory(args),
-        resume=args.resume,
-        identity=identity,
-        progress_stream=sys.stderr,
-        figures=not args.no_figures,
-    )
+    result = run_selection(args, spec, cases, controllers, identity, not args.no_figures)
     report(result)
     return 0

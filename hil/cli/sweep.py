@@ -6,15 +6,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
 from firmware.calibration import calibration_path
-from hil.cli.matrix import add_selection_arguments, executor_factory, select_cases
+from hil.cli.matrix import add_selection_arguments, run_selection, select_cases
 from hil.matrix.controllers import CALIBRATED
 from hil.matrix.errors import MatrixError
-from hil.matrix.programme import run_programme
 from hil.matrix.runner import ControllerRun
 from hil.matrix.sweep import (
     best_calibration_text,
@@ -63,24 +61,14 @@ def main(args: argparse.Namespace) -> int:
             f"--controller: {args.controller!r} has no calibration; use {', '.join(CALIBRATED)}"
         )
     if args.out is None:
-        raise MatrixError("--out: missing; give the output folder")
+        raise MatrixError("--out: missing; give the output folder")  # before any work
     base_path, base = read_base(args.calibration or calibration_path(args.controller))
     keys = [parse_set(s, base, base_path) for s in args.sets]
     combos = combinations(keys, base)
     spec, cases, identity = select_cases(args)
     identity["sweep"] = {"base": base_path, "set": [c.label for c in combos]}
     controllers = [ControllerRun("off"), *controller_runs(args.controller, combos)]
-    result = run_programme(
-        spec,
-        cases,
-        controllers,
-        args.out,
-        executor_factory(args),
-        resume=args.resume,
-        identity=identity,
-        progress_stream=sys.stderr,
-        figures=False,
-    )
+    result = run_selection(args, spec, cases, controllers, identity, figures=False)
     ranked = rank(result.rows, args.controller, combos, len(cases), args.tolerance_pct / 100)
     md = args.out / "sweep.md"
     md.write_text(format_markdown(ranked, spec.source, args.controller))
