@@ -79,18 +79,11 @@ def main() -> int:
     out = args.out.resolve()
     if args.inside:
         return inside(out, args.scenario, args.repeats)
-    from hil.vcan import host_has_vcan
+    from hil.uml import run_on_vcan0
 
     argv = [sys.executable, str(Path(__file__).resolve()), "--inside", "--out", str(out),
             "--scenario", args.scenario, "--repeats", str(args.repeats)]  # fmt: skip
-    if host_has_vcan("vcan0"):
-        where = "host vcan0"
-        subprocess.run(argv, cwd=ROOT, check=False)
-    else:
-        from hil.uml import run_in_guest
-
-        where = "UML guest vcan0"
-        run_in_guest(argv, cwd=str(ROOT), timeout_s=3600)
+    _, where = run_on_vcan0(argv, cwd=str(ROOT), timeout_s=3600)
     print(f"HIL benchmark, {args.scenario}, {where}:")
     report(out)
     return 0

@@ -79,7 +79,7 @@ def main() -> int:
     if args.inside:
         return inside(out, args.scenario, fws, args.repeats)
     from hil.hil_run import HilSettings, prepare_firmware
-    from hil.vcan import host_has_vcan
+    from hil.uml import run_on_vcan0
 
     for fw in fws:  # built on the host, before the guest boots
         prepare_firmware(HilSettings(args.scenario, firmware=fw))
@@ -87,14 +87,7 @@ def main() -> int:
             "--scenario", args.scenario, "--repeats", str(args.repeats)]  # fmt: skip
     for fw in fws:
         argv += ["--firmware", fw]
-    if host_has_vcan("vcan0"):
-        where = "host vcan0"
-        subprocess.run(argv, cwd=ROOT, check=False)
-    else:
-        from hil.uml import run_in_guest
-
-        where = "UML guest vcan0"
-        run_in_guest(argv, cwd=str(ROOT), timeout_s=3600)
+    _, where = run_on_vcan0(argv, cwd=str(ROOT), timeout_s=3600)
     print(f"HIL lockstep speed per firmware, {args.scenario}, {where}:")
     report(out, fws)
     return 0

@@ -110,16 +110,11 @@ def main(argv: list[str] | None = None) -> int:
         return run_cases(args.inside, names)
 
     sys.path.insert(0, str(ROOT))
-    from hil.vcan import host_has_vcan
+    from hil.uml import run_on_vcan0
 
     work = Path(tempfile.mkdtemp(prefix="wsp-reftraces-"))
     inner = [sys.executable, str(Path(__file__).resolve()), "--inside", str(work), *names]
-    if host_has_vcan("vcan0"):
-        rc = subprocess.run(inner, cwd=ROOT, check=False).returncode
-    else:
-        from hil.uml import run_in_guest
-
-        rc = run_in_guest(inner, cwd=str(ROOT), timeout_s=1800, log_path=str(work / "guest.log"))
+    rc, _ = run_on_vcan0(inner, cwd=str(ROOT), timeout_s=1800, log_path=str(work / "guest.log"))
     status_path = work / "status.json"
     status = json.loads(status_path.read_text()) if status_path.exists() else {}
     failed = [n for n in names if status.get(n) != 0]

@@ -24,7 +24,14 @@ from __future__ import annotations
 from hil.uml.cache import UmlInstall, cache_dir, ensure_uml
 from hil.uml.cli import main
 from hil.uml.errors import UmlError
-from hil.uml.guest import RC_GUEST_FAILED, RC_TIMEOUT, GuestResult, run_guest, run_in_guest
+from hil.uml.guest import (
+    RC_GUEST_FAILED,
+    RC_TIMEOUT,
+    GuestResult,
+    run_guest,
+    run_in_guest,
+    run_on_vcan0,
+)
 
 __all__ = [
     "RC_GUEST_FAILED",
@@ -37,4 +44,5 @@ __all__ = [
     "main",
     "run_guest",
     "run_in_guest",
+    "run_on_vcan0",
 ]

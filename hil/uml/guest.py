@@ -30,7 +30,14 @@ from hil.uml.cache import CAN_MODULES, UmlInstall, ensure_uml
 from hil.uml.errors import UmlError
 from hil.uml.session import die_with_parent, sigterm_unwinds, stop
 
-__all__ = ["RC_GUEST_FAILED", "RC_TIMEOUT", "GuestResult", "run_guest", "run_in_guest"]
+__all__ = [
+    "RC_GUEST_FAILED",
+    "RC_TIMEOUT",
+    "GuestResult",
+    "run_guest",
+    "run_in_guest",
+    "run_on_vcan0",
+]
 
 #: Exit code of run_guest when the command timed out (as timeout(1) gives).
 RC_TIMEOUT = 124
@@ -303,3 +310,34 @@ def run_in_guest(
     return run_guest(
         argv, cwd=cwd, env=env, timeout_s=timeout_s, mem=mem, log_path=log_path
     ).returncode
+
+
+def run_on_vcan0(
+    argv: list[str],
+    *,
+    cwd: str,
+    env: dict[str, str] | None = None,
+    timeout_s: float = 600,
+    log_path: str | None = None,
+) -> tuple[int, str]:
+    """Run ``argv`` where a ``vcan0`` is: on the host if it has one, else in a guest
+    (``run_in_guest``).  Returns the exit code and where it ran ("host vcan0" or
+    "UML guest vcan0").  On the host ``timeout_s`` and ``log_path`` apply as well."""
+    from hil.vcan import host_has_vcan
+
+    if not host_has_vcan("vcan0"):
+        code = run_in_guest(argv, cwd=cwd, env=env, timeout_s=timeout_s, log_path=log_path)
+        return code, "UML guest vcan0"
+    full_env = None if env is None else {**os.environ, **env}
+    try:
+        if log_path is None:
+            done = subprocess.run(argv, cwd=cwd, env=full_env, check=False, timeout=timeout_s)
+        else:
+            with open(log_path, "wb") as log:
+                done = subprocess.run(
+                    argv, cwd=cwd, env=full_env, stdout=log, stderr=subprocess.STDOUT,
+                    check=False, timeout=timeout_s,
+                )  # fmt: skip
+    except subprocess.TimeoutExpired:
+        return RC_TIMEOUT, "host vcan0"
+    return done.returncode, "host vcan0"
