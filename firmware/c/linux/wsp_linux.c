@@ -98,6 +98,27 @@ static uint8_t nvm_load(void)
     return wsp_board_power_up(&board, WSP_BOARD_NVM_RECORD, record, n);
 }
 
+/* The rename reaches the disk with the folder's entry: fsync the folder too (a
+ * failure here leaves the record saved, only not yet durable: not reported). */
+static void sync_folder_of(const char *path)
+{
+    char folder[4200];
+    snprintf(folder, sizeof folder, "%s", path);
+    char *slash = strrchr(folder, '/');
+    if (slash == NULL) {
+        snprintf(folder, sizeof folder, ".");
+    } else if (slash == folder) {
+        folder[1] = '\0'; /* a file in the root folder */
+    } else {
+        *slash = '\0';
+    }
+    int fd = open(folder, O_RDONLY | O_DIRECTORY);
+    if (fd >= 0) {
+        (void)fsync(fd);
+        close(fd);
+    }
+}
+
 static void nvm_save(void)
 {
     if (nvm_path == NULL) {
@@ -124,6 +145,7 @@ static void nvm_save(void)
     }
     nvm_saves++;
     nvm_error[0] = '\0'; /* a later save that succeeds clears an earlier failure */
+    sync_folder_of(nvm_path);
 }
 
 /* ---------------------------------------------------------------- the HAL */
