@@ -14,6 +14,10 @@ files).
   ``build/port/fw-linux/<key>/`` (``key`` names the headers' content, so a build is
   made once per calibration and reused), then ``make`` builds it there
   (firmware/c/linux/linux.mk).
+- ``m4``: the same core and glue as an image for the Cortex-M4 board on QEMU's
+  mps2-an386 (firmware/c/m4/), reached over its UART as an slcan device and bridged
+  onto the bus by ``python -m hil.pil``; the image is built for the run's calibration,
+  mode and controller (``hil.pil.image``).
 """
 
 from __future__ import annotations
@@ -147,11 +151,23 @@ def _c_argv(run: FirmwareRun) -> list[str]:
     return [str(exe), *_common_args(run)]
 
 
+def _m4_prepare(run: FirmwareRun) -> None:
+    from hil.pil.image import build_image
+
+    build_image(run.mode, run.controller, run.pulses_per_rev)
+
+
+def _m4_argv(run: FirmwareRun) -> list[str]:
+    return [sys.executable, "-m", "hil.pil", *_common_args(run)]
+
+
 FIRMWARES: dict[str, Firmware] = {
     "python": Firmware("python", "python -m firmware (the Python core)", _python_prepare,
                        _python_argv),
     "c": Firmware("c", "the C core and board glue on SocketCAN (firmware/c/linux)", _c_prepare,
                   _c_argv),
+    "m4": Firmware("m4", "the C image on an emulated Cortex-M4 (QEMU mps2-an386) over slcan "
+                   "(hil/pil)", _m4_prepare, _m4_argv),
 }  # fmt: skip
 """Every firmware ``wsp hil --firmware`` accepts; a new one registers here."""
 

@@ -7,14 +7,19 @@
 
 #define BOARD_STR_(x) #x
 #define BOARD_STR(x) BOARD_STR_(x)
-#define RELOAD (BOARD_TICK_PERIOD_US * BOARD_COUNTS_PER_US - 1u)
 
+static uint32_t period_counts;      /* SysTick counts per tick period */
 static volatile uint32_t periods;    /* SysTick wraps since boot */
 static volatile uint32_t tick_due;   /* periods not yet taken by the main loop */
 
-void board_clock_init(void)
+void board_clock_init(uint32_t period_us)
 {
-    SYST_RVR = RELOAD;
+    uint32_t counts = period_us * BOARD_COUNTS_PER_US;
+    if (counts == 0u || counts > SYST_MASK + 1u) { /* beyond the 24-bit counter */
+        counts = SYST_MASK + 1u;
+    }
+    period_counts = counts;
+    SYST_RVR = counts - 1u;
     SYST_CVR = 0u;
     SYST_CSR = SYST_CSR_CLKSOURCE | SYST_CSR_TICKINT | SYST_CSR_ENABLE;
 }
@@ -33,7 +38,7 @@ uint64_t board_clock_counts(void)
         cvr = SYST_CVR & SYST_MASK;
         p1 = periods;
     } while (p0 != p1);
-    return (uint64_t)p0 * (RELOAD + 1u) + (RELOAD - cvr);
+    return (uint64_t)p0 * period_counts + (period_counts - 1u - cvr);
 }
 
 uint32_t board_clock_take_ticks(void)
@@ -47,7 +52,7 @@ uint32_t board_clock_take_ticks(void)
 
 int board_clock_tick_pending(void) { return tick_due != 0u; }
 
-uint64_t board_clock_period_start(void) { return (uint64_t)periods * (RELOAD + 1u); }
+uint64_t board_clock_period_start(void) { return (uint64_t)periods * period_counts; }
 
 __attribute__((noinline)) static void nops(void)
 {

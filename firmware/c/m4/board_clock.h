@@ -2,7 +2,8 @@
  * board_clock.h - SysTick: the board's monotonic clock and its 10 Hz tick.
  *
  * SysTick runs on the processor clock (BOARD_CPU_HZ, 25 MHz) with a reload of one
- * tick period (100 ms); its interrupt counts periods. The monotonic count is
+ * tick period (the calibration's, 100 ms; at most 2^24 counts, 671 ms); its interrupt
+ * counts periods. The monotonic count is
  * periods * reload + the counter's progress in the current period: one count = 40 ns
  * of board time. In realtime builds the interrupt also raises the tick flag the main
  * loop waits for; in lockstep builds the tick comes from Sync and the flag is unused.
@@ -18,11 +19,10 @@
 
 #include "board_regs.h"
 
-#define BOARD_TICK_PERIOD_US 100000u
 #define BOARD_COUNTS_PER_US (BOARD_CPU_HZ / 1000000u)
 #define BOARD_CLOCK_CALIB_NOPS 1000
 
-void board_clock_init(void);
+void board_clock_init(uint32_t period_us);
 
 /* SysTick counts since boot (40 ns each). Call with interrupts enabled. */
 uint64_t board_clock_counts(void);

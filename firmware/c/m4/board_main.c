@@ -124,7 +124,7 @@ static const board_link_handlers_t handlers = {on_frame, on_close, on_service};
 int main(void)
 {
     static const wsp_core_consts_t cal = WSP_CALIBRATION_CONSTS;
-    board_clock_init();
+    board_clock_init((uint32_t)cal.tick_us);
     board_uart_init();
     wsp_board_init(&board, &cal, BOARD_CONTROLLER);
     calibration = board_clock_calibrate();

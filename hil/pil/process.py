@@ -1,0 +1,227 @@
+"""`python -m hil.pil`: the board image on QEMU as the HIL run's firmware process.
+
+The command line of ``python -m firmware`` (mode, controller, encoder pulses per
+revolution, statistics file, realtime priority, bus): it starts QEMU with the image
+for those settings (hil.pil.image; built beforehand by ``hil.firmwares``' prepare),
+opens the board's UART with python-can's ``slcan`` interface (python-can sends the
+adapter's open sequence: close, bitrate S6, open), bridges frames between it and the
+bus (hil.pil.bridge) and prints ``firmware: ready`` once the board has answered.
+
+Lockstep runs QEMU with ``-icount`` (hil.pil.qemu): the board ticks on each Sync,
+and its tick profile is in instructions. Realtime runs QEMU on the host's clock: the
+board ticks on its SysTick; the jitter is measured here, on the arrival of its
+ValveCommand frames, against a 100 ms schedule.
+
+On SIGTERM or SIGINT: forwarding to the board stops, its counters are read, and the
+channel is closed with python-can (slcan ``C``), on which the board drives its
+valves de-energised and sends the ValveCommand saying so (forwarded to the bus); then
+QEMU ends. A board or UART that fails ends the process with one line (status 1); the
+valve drivers fall back to fill by themselves when the board's commands stop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import statistics
+import sys
+import threading
+import time
+from pathlib import Path
+from types import FrameType
+from typing import IO, Any
+
+import can
+
+from can_dbc import SYNC_PERIOD_S
+from can_dbc.bus import BusOpenError, add_bus_arguments, enlarge_receive_buffer, open_bus
+from firmware.process import board_filters
+from firmware.scheduling import set_realtime_priority
+from hil.errors import UserError
+from hil.pil.bridge import Bridge
+from hil.pil.image import image_path
+from hil.pil.qemu import ICOUNT_SHIFT, QemuBoard, QemuSettings
+from hil.pil.service import BoardCounters
+
+BITRATE = 500000  # the adapter's bitrate command (S6); the link itself is the UART
+SERIAL_TIMEOUT_S = 0.05  # pyserial's read timeout under python-can's slcan reads
+ANSWER_TIMEOUT_S = 10.0  # the board's first answer (QEMU start included)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m hil.pil", description=__doc__.splitlines()[0])
+    add_bus_arguments(p)
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--controller", choices=("paper", "off"), default="paper")
+    p.add_argument("--pulses-per-rev", type=int, help="the encoders' ppr the image is built for")
+    p.add_argument("--stats", type=Path, help="write run statistics (JSON) here at exit")
+    p.add_argument("--rt-priority", type=int, metavar="1-99", help="SCHED_FIFO for QEMU")
+    p.add_argument("--image", type=Path, help="board image (default: the one for these settings)")
+    p.add_argument("--qemu-log", type=Path, help="QEMU's output (default: beside --stats)")
+    return p
+
+
+def realtime_jitter(arrivals_s: list[float], period_s: float) -> tuple[list[float], int]:
+    """Lateness of each arrival against the schedule t0 + k * period that the earliest
+    arrival fits (us, all >= 0), and the ticks the schedule has no arrival for."""
+    if not arrivals_s:
+        return [], 0
+    first = arrivals_s[0]
+    ks = [round((t - first) / period_s) for t in arrivals_s]
+    offsets = [t - first - k * period_s for t, k in zip(arrivals_s, ks, strict=True)]
+    t0 = first + min(offsets)
+    jitter = [round((t - t0 - k * period_s) * 1e6, 1) for t, k in zip(arrivals_s, ks, strict=True)]
+    missing = (ks[-1] + 1) - len(set(ks))
+    return jitter, missing
+
+
+class _Stop:
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self.signal = 0
+
+    def __call__(self, signum: int, frame: FrameType | None) -> None:
+        self.signal = signum
+        self.event.set()
+
+
+def _profile_stats(bridge: Bridge, lockstep: bool) -> dict[str, Any]:
+    prof = bridge.profile
+    cal = bridge.calibration
+    out: dict[str, Any] = {"ticks_profiled": len(prof.tick_counts)}
+    if cal is not None:
+        out["clock_calibration"] = {
+            "overhead_counts": cal.overhead_counts,
+            "nops_counts": cal.nops_counts,
+            "nops": cal.nops,
+            "counts_per_instruction": round(cal.counts_per_instruction, 4),
+        }
+    if prof.tick_counts and cal is not None and lockstep:
+        insns = [cal.instructions(c) for c in prof.tick_counts]
+        out["instructions_per_tick"] = {
+            "median": statistics.median(insns),
+            "worst": max(insns),
+            "first_tick": insns[0],
+        }
+    if prof.tick_counts and not lockstep:
+        from hil.pil.service import COUNTS_PER_US
+
+        out["tick_time_us"] = {
+            "median": statistics.median(prof.tick_counts) / COUNTS_PER_US,
+            "worst": max(prof.tick_counts) / COUNTS_PER_US,
+        }
+        lat = [c / COUNTS_PER_US for c in prof.latency_counts]
+        out["board_wake_latency_us"] = {"median": statistics.median(lat), "worst": max(lat)}
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    lockstep = args.mode == "lockstep"
+    try:
+        image = args.image or image_path(args.mode, args.controller, args.pulses_per_rev)
+    except UserError as exc:
+        print(f"firmware: error: {exc}", file=sys.stderr)
+        return 2
+    log_path = args.qemu_log or (args.stats.parent / "qemu.log" if args.stats else None)
+    log: IO[bytes] = open(log_path, "wb") if log_path else open("/dev/null", "wb")  # noqa: SIM115
+    stats: dict[str, Any] = {"mode": args.mode, "controller": args.controller, "firmware": "m4"}
+    if args.rt_priority and not lockstep:  # inherited by QEMU's threads
+        stats["scheduling"] = set_realtime_priority(args.rt_priority, "firmware")
+    settings = QemuSettings(image, ICOUNT_SHIFT if lockstep else None)
+    qemu: QemuBoard | None = None
+    board: can.BusABC | None = None
+    bus: can.BusABC | None = None
+    try:
+        qemu = QemuBoard(settings, log)
+        board = open_bus(
+            None,
+            interface="slcan",
+            channel=qemu.pty,
+            bitrate=BITRATE,
+            sleep_after_open=0,
+            timeout=SERIAL_TIMEOUT_S,
+        )
+        bus = open_bus(args, can_filters=board_filters())
+        enlarge_receive_buffer(bus)
+    except (UserError, BusOpenError) as exc:
+        print(f"firmware: error: {exc}", file=sys.stderr)
+        for b in (board, bus):
+            if b is not None:
+                b.shutdown()
+        if qemu is not None:
+            qemu.stop()
+        log.close()
+        return 2
+    bridge = Bridge(board, bus)
+    stop = _Stop()
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    last_error = ""
+    counters = BoardCounters()
+    try:
+        bridge.start()
+        bridge.request(bridge.ids.calibration)
+        bridge.request(bridge.ids.profile)
+        if not bridge.calibrated.wait(ANSWER_TIMEOUT_S):
+            raise UserError(
+                f"the board does not answer on its UART ({qemu.pty}); see {log_path or 'QEMU'}"
+            )
+        stats["qemu"] = {"argv": settings.argv(), "icount_shift": settings.icount_shift}
+        print(f"firmware: ready (board on {qemu.pty})", flush=True)
+        while not stop.event.wait(0.2):
+            if bridge.error:
+                break
+            if not qemu.alive():
+                last_error = f"the board stopped: QEMU exited with status {qemu.proc.returncode}"
+                break
+    except UserError as exc:
+        last_error = str(exc)
+    except Exception as exc:  # any failure: one line, the board closed below
+        last_error = f"internal error: {type(exc).__name__}: {exc}"
+    finally:
+        bridge.stop_down()
+        if qemu.alive() and not bridge.error:
+            try:
+                counters = bridge.read_counters()
+                bridge.valve_seen.clear()
+                with bridge._send_lock:
+                    board.close()  # type: ignore[attr-defined]  # slcan C: safe state
+                bridge.valve_seen.wait(2.0)
+            except (can.CanError, OSError) as exc:
+                last_error = last_error or f"closing the board failed: {exc}"
+        bridge.stop_up()
+        last_error = last_error or bridge.error
+        for b in (board, bus):
+            try:
+                b.shutdown()
+            except (can.CanError, OSError):
+                pass
+        stats["qemu_exit"] = qemu.stop()
+        log.close()
+    link = counters.link
+    stats.update(
+        ticks=link.get("ticks", 0),
+        frames_in=link.get("frames_in", 0),
+        rejected=counters.rejected,
+        send_errors=link.get("send_errors", 0),
+        last_error=last_error,
+        fault_counters=counters.fault_counters,
+        fault_log=[],  # the board keeps none; WspStatus in the trace carries the bits
+        link=link,
+        counters_complete=counters.complete,
+        bridge={"to_board": bridge.to_board, "to_bus": bridge.to_bus},
+        **_profile_stats(bridge, lockstep),
+    )
+    if not lockstep:
+        jitter, missing = realtime_jitter(bridge.valve_times_s[:-1], SYNC_PERIOD_S)
+        stats["jitter_us"] = jitter
+        stats["overruns"] = link.get("overruns", 0) + missing
+    if args.stats:
+        args.stats.write_text(json.dumps(stats) + "\n")
+    if last_error:
+        print(f"firmware: stopped: {last_error}; valves de-energised", file=sys.stderr)
+        return 1
+    print(f"firmware: stopped after {stats['ticks']} ticks; valves de-energised", flush=True)
+    return 0
