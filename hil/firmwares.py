@@ -22,6 +22,7 @@ files).
 
 from __future__ import annotations
 
+import contextlib
 import subprocess
 import sys
 from collections.abc import Callable
@@ -172,6 +173,19 @@ FIRMWARES: dict[str, Firmware] = {
 """Every firmware ``wsp hil --firmware`` accepts; a new one registers here."""
 
 DEFAULT = "python"
+
+
+def uml_session(
+    name: str, run: FirmwareRun, log_dir: Path
+) -> contextlib.AbstractContextManager[dict[str, str]]:
+    """What firmware `name` keeps running on the host while a UML guest runs it: a
+    context that yields the guest command's extra environment. Only ``m4`` has one
+    (its board's QEMU, hil.pil.uml); the others run wholly in the guest."""
+    if name == "m4":
+        from hil.pil.uml import host_session
+
+        return host_session(run, log_dir)
+    return contextlib.nullcontext({})
 
 
 def names() -> tuple[str, ...]:

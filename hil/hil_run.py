@@ -19,6 +19,7 @@ import subprocess
 import sys
 import threading
 import time
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -195,6 +196,13 @@ def prepare_firmware(st: HilSettings) -> None:
     guest boots."""
     sc = load_scenario(st.scenario)
     firmwares.get(st.firmware).prepare(_firmware_run(st, sc, st.out, st.channel))
+
+
+def uml_firmware_session(st: HilSettings, log_dir: Path) -> AbstractContextManager[dict[str, str]]:
+    """What the run's firmware keeps on the host while a UML guest runs it
+    (``hil.firmwares.uml_session``): a context giving the guest command's environment."""
+    sc = load_scenario(st.scenario)
+    return firmwares.uml_session(st.firmware, _firmware_run(st, sc, st.out, st.channel), log_dir)
 
 
 def _start_firmware(

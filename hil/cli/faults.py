@@ -67,9 +67,15 @@ def main(args: argparse.Namespace) -> int:
         argv += ["--timeout", str(args.timeout), "--firmware", args.firmware]
         _prepare_firmware(args.firmware, scenarios)  # on the host, before the guest boots
         n = len(scenarios) * len(faults)
-        rc = run_in_guest(
-            argv, cwd=os.getcwd(), timeout_s=n * (args.timeout + 30) + 120, log_path=None
-        )
+        from hil.hil_run import HilSettings, uml_firmware_session
+
+        # every run of the campaign: lockstep, paper (hil.campaign)
+        st = HilSettings(scenarios[0], firmware=args.firmware)
+        with uml_firmware_session(st, out) as guest_env:
+            rc = run_in_guest(
+                argv, cwd=os.getcwd(), env=guest_env, timeout_s=n * (args.timeout + 30) + 120,
+                log_path=None,
+            )  # fmt: skip
         table = out / "faults.md"
         if not table.exists():
             raise UserError(f"the campaign in the UML guest failed (status {rc})")

@@ -103,7 +103,7 @@ def main(args: argparse.Namespace) -> int:
 
         parse_spec(args.fault)  # a bad spec: one `error:` line before anything starts
     if args.uml:
-        from hil.hil_run import HilSettings, prepare_firmware
+        from hil.hil_run import HilSettings, prepare_firmware, uml_firmware_session
         from hil.uml import run_in_guest
 
         # Built here, before the guest boots (it sees these files): errors as one line.
@@ -112,12 +112,16 @@ def main(args: argparse.Namespace) -> int:
                         firmware=args.firmware)
         )  # fmt: skip
         args.out.mkdir(parents=True, exist_ok=True)
-        rc = run_in_guest(
-            guest_argv(args),
-            cwd=os.getcwd(),
-            timeout_s=args.timeout + 60,
-            log_path=str(args.out.resolve() / "guest.log"),
-        )
+        st = HilSettings(args.scenario, controller=args.controller, mode=args.mode,
+                         interface=args.interface, firmware=args.firmware)  # fmt: skip
+        with uml_firmware_session(st, args.out.resolve()) as guest_env:
+            rc = run_in_guest(
+                guest_argv(args),
+                cwd=os.getcwd(),
+                env=guest_env,
+                timeout_s=args.timeout + 60,
+                log_path=str(args.out.resolve() / "guest.log"),
+            )
         metrics_path = args.out / "metrics.json"
         if metrics_path.exists():
             _print_summary(json.loads(metrics_path.read_text()))

@@ -27,7 +27,6 @@ import signal
 import statistics
 import sys
 import threading
-import time
 from pathlib import Path
 from types import FrameType
 from typing import IO, Any
@@ -43,6 +42,7 @@ from hil.pil.bridge import Bridge
 from hil.pil.image import image_path
 from hil.pil.qemu import ICOUNT_SHIFT, QemuBoard, QemuSettings
 from hil.pil.service import BoardCounters
+from hil.pil.uml import GuestBoard, guest_board
 
 BITRATE = 500000  # the adapter's bitrate command (S6); the link itself is the UART
 SERIAL_TIMEOUT_S = 0.05  # pyserial's read timeout under python-can's slcan reads
@@ -130,22 +130,37 @@ def main(argv: list[str] | None = None) -> int:
     if args.rt_priority and not lockstep:  # inherited by QEMU's threads
         stats["scheduling"] = set_realtime_priority(args.rt_priority, "firmware")
     settings = QemuSettings(image, ICOUNT_SHIFT if lockstep else None)
-    qemu: QemuBoard | None = None
+    qemu: QemuBoard | GuestBoard | None = None
     board: can.BusABC | None = None
     bus: can.BusABC | None = None
     try:
-        qemu = QemuBoard(settings, log)
+        guest = guest_board()
+        if guest is not None:  # the host runs the board (hil.pil.uml)
+            qemu = guest
+            if not args.image and guest.image != image:
+                raise UserError(
+                    f"the board this guest was started with runs {guest.image}, but this run "
+                    f"needs {image}: start the guest for these settings"
+                )
+            guest.reset()
+            uart = guest.uart
+            stats["qemu"] = {"host": guest.qemu_argv}
+        else:
+            local = QemuBoard(settings, log)
+            qemu = local
+            uart = local.pty
+            stats["qemu"] = {"argv": settings.argv()}
         board = open_bus(
             None,
             interface="slcan",
-            channel=qemu.pty,
+            channel=uart,
             bitrate=BITRATE,
             sleep_after_open=0,
             timeout=SERIAL_TIMEOUT_S,
         )
         bus = open_bus(args, can_filters=board_filters())
         enlarge_receive_buffer(bus)
-    except (UserError, BusOpenError) as exc:
+    except (UserError, BusOpenError, OSError) as exc:
         print(f"firmware: error: {exc}", file=sys.stderr)
         for b in (board, bus):
             if b is not None:
@@ -166,15 +181,14 @@ def main(argv: list[str] | None = None) -> int:
         bridge.request(bridge.ids.profile)
         if not bridge.calibrated.wait(ANSWER_TIMEOUT_S):
             raise UserError(
-                f"the board does not answer on its UART ({qemu.pty}); see {log_path or 'QEMU'}"
+                f"the board does not answer on its UART ({uart}); see {log_path or 'QEMU'}"
             )
-        stats["qemu"] = {"argv": settings.argv(), "icount_shift": settings.icount_shift}
-        print(f"firmware: ready (board on {qemu.pty})", flush=True)
+        print(f"firmware: ready (board on {uart})", flush=True)
         while not stop.event.wait(0.2):
             if bridge.error:
                 break
             if not qemu.alive():
-                last_error = f"the board stopped: QEMU exited with status {qemu.proc.returncode}"
+                last_error = "the board stopped: QEMU exited"
                 break
     except UserError as exc:
         last_error = str(exc)
@@ -198,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
                 b.shutdown()
             except (can.CanError, OSError):
                 pass
-        stats["qemu_exit"] = qemu.stop()
+        stats["qemu_exit"] = qemu.stop()  # None: the host's QEMU goes on
         log.close()
     link = counters.link
     stats.update(

@@ -32,7 +32,8 @@ from hil.uml.session import die_with_parent
 QEMU = "qemu-system-arm"
 MACHINE = "mps2-an386"
 ICOUNT_SHIFT = 7  # 128 ns per instruction: SysTick (25 MHz) advances 3.2 counts per instruction
-_PTY_LINE = re.compile(rb"char device redirected to (/dev/pts/\d+)")
+_PTY_LINE = re.compile(rb"char device redirected to (/dev/pts/\d+) \(label (\w+)\)")
+MONITOR_LABEL = "monitor"
 
 
 class QemuError(UserError):
@@ -43,6 +44,7 @@ class QemuError(UserError):
 class QemuSettings:
     image: Path
     icount_shift: int | None = None
+    monitor: bool = False  # QEMU's human monitor on a second pty (system_reset from a guest)
     start_timeout_s: float = 20.0
 
     def argv(self) -> list[str]:
@@ -55,6 +57,11 @@ class QemuSettings:
             "none",
             "-serial",
             "pty",
+            *(
+                ["-chardev", f"pty,id={MONITOR_LABEL}", "-mon", f"chardev={MONITOR_LABEL}"]
+                if self.monitor
+                else []
+            ),
             "-kernel",
             str(self.image),
             *(["-icount", f"shift={self.icount_shift},sleep=on"] if self.icount_shift else []),
@@ -62,7 +69,8 @@ class QemuSettings:
 
 
 class QemuBoard:
-    """A running QEMU; `pty` is the board's UART. `stop()` ends it (also by SIGKILL)."""
+    """A running QEMU; `pty` is the board's UART, `monitor_pty` QEMU's monitor (with
+    `settings.monitor`). `stop()` ends it (also by SIGKILL)."""
 
     def __init__(self, settings: QemuSettings, log: IO[bytes]) -> None:
         self.settings = settings
@@ -84,15 +92,18 @@ class QemuBoard:
             ) from None
         except OSError as exc:
             raise QemuError(f"{QEMU} could not be started: {exc}") from None
+        self.monitor_pty = ""
         try:
-            self.pty = self._read_pty()
+            ptys = self._read_ptys(2 if settings.monitor else 1)
+            self.pty = ptys["serial0"]
+            self.monitor_pty = ptys.get(MONITOR_LABEL, "")
         except BaseException:
             self.stop()
             raise
         self._drain = threading.Thread(target=self._copy_output, name="qemu-log", daemon=True)
         self._drain.start()
 
-    def _read_pty(self) -> str:
+    def _read_ptys(self, n: int) -> dict[str, str]:
         assert self.proc.stdout is not None
         fd = self.proc.stdout.fileno()
         seen = b""
@@ -105,9 +116,9 @@ class QemuBoard:
                     break
                 seen += chunk
                 self.log.write(chunk)
-                m = _PTY_LINE.search(seen)
-                if m:
-                    return m[1].decode()
+                found = {m[2].decode(): m[1].decode() for m in _PTY_LINE.finditer(seen)}
+                if len(found) >= n and "serial0" in found:
+                    return found
             elif self.proc.poll() is not None:
                 break
         status = self.proc.poll()
@@ -118,6 +129,9 @@ class QemuBoard:
         raise QemuError(
             f"{QEMU} did not report its UART's pty within {self.settings.start_timeout_s} s"
         )
+
+    def argv_text(self) -> str:
+        return " ".join(self.settings.argv())
 
     def _copy_output(self) -> None:
         assert self.proc.stdout is not None

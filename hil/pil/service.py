@@ -82,9 +82,7 @@ def service_ids() -> ServiceIds:
 def reject_names() -> tuple[str, ...]:
     """Names of the glue's reject counters, in wsp_board_reject_t order."""
     text = BOARD_HEADER.read_text(encoding="ascii")
-    kinds = sorted(
-        (int(m[2]), m[1]) for m in re.finditer(r"WSP_REJECT_(\w+) = (\d+),", text)
-    )
+    kinds = sorted((int(m[2]), m[1]) for m in re.finditer(r"WSP_REJECT_(\w+) = (\d+),", text))
     wire = _defines(WIRE_HEADER)
     return tuple(wire[f"WSP_REJECT_{k}_NAME"].strip('"') for _, k in kinds)
 
