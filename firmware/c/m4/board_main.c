@@ -22,6 +22,7 @@
 #include "board_link.h"
 #include "board_regs.h"
 #include "board_service.h"
+#include "board_slcan.h"
 #include "board_uart.h"
 #include "wsp_board.h"
 #include "wsp_calibration.h"
@@ -32,6 +33,9 @@
 #ifndef BOARD_CONTROLLER
 #define BOARD_CONTROLLER WSP_BOARD_CONTROLLER_ON
 #endif
+
+#define N_COUNTERS (BOARD_SERVICE_N_LINK + WSP_REJECT_KINDS + WSP_N_FAULT_BITS)
+#define COUNTERS_IDLE 0xFFFFFFFFu
 
 static wsp_board_t board;
 static board_clock_calibration_t calibration;
@@ -86,7 +90,11 @@ static void on_frame(const wsp_frame_t *frame)
 
 static void on_close(void) { wsp_board_safe_state(&board); }
 
-static void send_counters(void)
+/* Counters still to send of a COUNTERS answer: sent as the transmit ring has room
+ * (the whole answer is larger than the ring). */
+static uint32_t counters_next = COUNTERS_IDLE;
+
+static uint32_t counter_value(uint32_t index)
 {
     const board_link_counters_t *c = board_link_counters();
     const uint32_t link[BOARD_SERVICE_N_LINK] = {
@@ -94,23 +102,34 @@ static void send_counters(void)
         c->frames_in,       c->frames_out,        c->tx_dropped,       board.ticks,
         board.send_errors,  overruns,             c->opens,            c->closes,
     };
-    uint32_t index = 0u;
-    for (uint32_t i = 0; i < BOARD_SERVICE_N_LINK; i++, index++) {
-        send_service(BOARD_SERVICE_COUNTERS_ID, index, link[i]);
+    if (index < BOARD_SERVICE_N_LINK) {
+        return link[index];
     }
-    for (uint32_t k = 0; k < WSP_REJECT_KINDS; k++, index++) {
-        send_service(BOARD_SERVICE_COUNTERS_ID, index, board.rejected[k]);
+    index -= BOARD_SERVICE_N_LINK;
+    if (index < WSP_REJECT_KINDS) {
+        return board.rejected[index];
     }
-    for (uint32_t bit = 0; bit < WSP_N_FAULT_BITS; bit++, index++) {
-        send_service(BOARD_SERVICE_COUNTERS_ID, index, board.core.v.fault_count[bit]);
+    return board.core.v.fault_count[index - WSP_REJECT_KINDS];
+}
+
+static void pump_counters(void)
+{
+    while (counters_next != COUNTERS_IDLE && board_uart_tx_space() >= BOARD_SLCAN_MTU) {
+        if (counters_next < N_COUNTERS) {
+            send_service(BOARD_SERVICE_COUNTERS_ID, counters_next, counter_value(counters_next));
+            counters_next++;
+        } else {
+            send_service(BOARD_SERVICE_COUNTERS_ID, BOARD_SERVICE_END_INDEX, N_COUNTERS);
+            counters_next = COUNTERS_IDLE;
+        }
     }
-    send_service(BOARD_SERVICE_COUNTERS_ID, BOARD_SERVICE_END_INDEX, index);
 }
 
 static void on_service(uint32_t id)
 {
     if (id == BOARD_SERVICE_COUNTERS_ID) {
-        send_counters();
+        counters_next = 0u;
+        pump_counters();
     } else if (id == BOARD_SERVICE_PROFILE_ID) {
         profile_on = 1u;
     } else if (id == BOARD_SERVICE_CALIBRATION_ID) {
@@ -138,6 +157,7 @@ int main(void)
                 run_tick(0, 0u, board_clock_period_start());
             }
         }
+        pump_counters();
         board_uart_kick();
         board_irq_disable();
         if (!board_uart_rx_pending() && (BOARD_LOCKSTEP || !board_clock_tick_pending())) {

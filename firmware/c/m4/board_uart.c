@@ -92,6 +92,8 @@ int board_uart_write(const char *bytes, uint32_t len)
     return 0;
 }
 
+uint32_t board_uart_tx_space(void) { return BOARD_UART_TX_RING - (tx_head - tx_tail); }
+
 void board_uart_kick(void)
 {
     board_irq_disable();

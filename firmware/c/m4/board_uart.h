@@ -25,6 +25,9 @@ int board_uart_getc(void);
 /* Queue `len` bytes; returns 0, or -1 (nothing queued) when they do not fit. */
 int board_uart_write(const char *bytes, uint32_t len);
 
+/* Bytes the transmit ring can take now. */
+uint32_t board_uart_tx_space(void);
+
 /* Start the transmit interrupt on what is queued (no-op when it runs already). */
 void board_uart_kick(void);
 
