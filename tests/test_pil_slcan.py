@@ -45,7 +45,7 @@ class Link:
 
     def raw_line(self, text: bytes) -> None:
         """Bytes straight onto the UART (pyserial's port under python-can's bus)."""
-        with self.bridge._send_lock:
+        with self.bridge.uart_lock:
             self.board.serialPortOrig.write(text)  # type: ignore[attr-defined]
             self.board.serialPortOrig.flush()  # type: ignore[attr-defined]
 
@@ -152,7 +152,10 @@ def test_frames_through_the_board_equal_the_python_firmware(link: Link) -> None:
             link.bridge.send_to_board(msg)
         got += [(m.arbitration_id, bytes(m.data)) for m in link.board_frames(3)]
     assert got == expected
-    names = [CODEC.decode_message(can.Message(arbitration_id=i, data=d, is_extended_id=False))[0] for i, d in got]
+    names = [
+        CODEC.decode_message(can.Message(arbitration_id=i, data=d, is_extended_id=False))[0]
+        for i, d in got
+    ]
     assert names == list(BOARD_FRAMES) * 12
     c = link.counters()
     assert c.link["frames_in"] == len(frames) and c.link["ticks"] == 12
@@ -202,16 +205,14 @@ def test_the_glue_checks_frames_that_the_link_passes(link: Link) -> None:
 def test_close_drives_the_valves_safe_and_refuses_frames_until_open(link: Link) -> None:
     link.bridge.send_to_board(_sync(0))
     assert len(link.board_frames(3)) == 3
-    with link.bridge._send_lock:
-        link.board.close()  # type: ignore[attr-defined]  # python-can: slcan C
+    link.bridge.close_channel()  # python-can: slcan C
     got = link.board_frames(1)
     assert len(got) == 1 and got[0].arbitration_id == CODEC.frame_id("ValveCommand")
     _, sig = CODEC.decode_message(got[0], scaling=False)
     assert all(sig[f"{v}{b}"] == 0 for v in ("NO", "NC") for b in (1, 2, 3))
     link.bridge.send_to_board(_sync(1))  # closed: refused, no tick
     assert link.board_frames(1, timeout_s=1.0) == []
-    with link.bridge._send_lock:
-        link.board.open()  # type: ignore[attr-defined]  # python-can: slcan O
+    link.bridge.open_channel()  # python-can: slcan O
     c = link.counters()
     assert c.link["closes"] == 1 and c.link["opens"] == 2 and c.link["ticks"] == 1
     link.bridge.send_to_board(_sync(2))

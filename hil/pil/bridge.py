@@ -52,7 +52,7 @@ class Bridge:
         self._counters_done = threading.Event()
         self._stop_down = threading.Event()
         self._stop_up = threading.Event()
-        self._send_lock = threading.Lock()  # one line at a time on the UART
+        self.uart_lock = threading.Lock()  # one writer at a time on the UART
         self._down = threading.Thread(target=self._run_down, name="bridge-down", daemon=True)
         self._up = threading.Thread(target=self._run_up, name="bridge-up", daemon=True)
 
@@ -110,8 +110,19 @@ class Bridge:
                 self._counters_done.set()
 
     def send_to_board(self, msg: can.Message) -> None:
-        with self._send_lock:
+        with self.uart_lock:
             self.board.send(msg)
+
+    def close_channel(self) -> None:
+        """python-can's slcan close (``C``): the board drives its valves de-energised
+        and sends the ValveCommand saying so."""
+        with self.uart_lock:
+            self.board.close()  # type: ignore[attr-defined]
+
+    def open_channel(self) -> None:
+        """python-can's slcan open (``O``)."""
+        with self.uart_lock:
+            self.board.open()  # type: ignore[attr-defined]
 
     def request(self, service_id: int) -> None:
         """Send a service request (a remote frame) to the board."""

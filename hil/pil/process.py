@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import statistics
 import sys
@@ -200,8 +201,7 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 counters = bridge.read_counters()
                 bridge.valve_seen.clear()
-                with bridge._send_lock:
-                    board.close()  # type: ignore[attr-defined]  # slcan C: safe state
+                bridge.close_channel()
                 bridge.valve_seen.wait(2.0)
             except (can.CanError, OSError) as exc:
                 last_error = last_error or f"closing the board failed: {exc}"
@@ -226,6 +226,8 @@ def main(argv: list[str] | None = None) -> int:
         link=link,
         counters_complete=counters.complete,
         bridge={"to_board": bridge.to_board, "to_bus": bridge.to_bus},
+        # this process and (when it ran it) QEMU; a host session's QEMU is not counted
+        cpu_time_s=round(sum(os.times()[:4]), 3),
         **_profile_stats(bridge, lockstep),
     )
     if not lockstep:

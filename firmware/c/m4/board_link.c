@@ -173,3 +173,5 @@ int board_link_send(const wsp_frame_t *frame)
 int board_link_send_service(const wsp_frame_t *frame) { return send_line(frame); }
 
 const board_link_counters_t *board_link_counters(void) { return &counters; }
+
+int board_link_is_open(void) { return state != LINK_CLOSED; }

@@ -51,4 +51,7 @@ int board_link_send_service(const wsp_frame_t *frame);
 
 const board_link_counters_t *board_link_counters(void);
 
+/* Whether the channel is open (O or L, not closed since). */
+int board_link_is_open(void);
+
 #endif /* BOARD_LINK_H */

@@ -7,8 +7,10 @@
  * - lockstep (1): a tick on each Sync frame, in the order the lines arrive (readings
  *   before the Sync are in that tick, readings after it in the next), as the Python
  *   firmware process does;
- * - realtime (0): a tick on each SysTick period (100 ms); ticks the main loop could not
- *   take before the next period are counted as overruns and skipped.
+ * - realtime (0): a tick on each SysTick period (the calibration's tick, 100 ms) while
+ *   the channel is open (a closed channel is a CAN controller not yet bus-on); periods
+ *   the main loop could not take before the next one are counted as overruns and
+ *   skipped.
  * BOARD_CONTROLLER (WSP_BOARD_CONTROLLER_ON or _OFF) is fixed at build too.
  *
  * The main loop sleeps (WFI) until an interrupt: a received byte or a SysTick period.
@@ -152,7 +154,7 @@ int main(void)
         board_link_poll();
         if (!BOARD_LOCKSTEP) {
             uint32_t due = board_clock_take_ticks();
-            if (due) {
+            if (due && board_link_is_open()) { /* a closed channel is a bus not yet on */
                 overruns += due - 1u;
                 run_tick(0, 0u, board_clock_period_start());
             }
