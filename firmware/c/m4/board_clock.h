@@ -20,7 +20,7 @@
 #include "board_regs.h"
 
 #define BOARD_COUNTS_PER_US (BOARD_CPU_HZ / 1000000u)
-#define BOARD_CLOCK_CALIB_NOPS 1000
+#define BOARD_CLOCK_CALIB_NOPS 200
 
 void board_clock_init(uint32_t period_us);
 
