@@ -128,7 +128,7 @@ class Bridge:
         """Send a service request (a remote frame) to the board."""
         self.send_to_board(self.ids.request(service_id))
 
-    def read_counters(self, timeout_s: float = 3.0) -> BoardCounters:
+    def read_counters(self, timeout_s: float = 5.0) -> BoardCounters:
         """Ask the board for its counters and wait for the whole answer."""
         self._collector = CounterCollector()
         self._counters_done.clear()

@@ -23,7 +23,6 @@ from firmware.faults import N_FAULT_BITS, NAMES, describe
 ROOT = Path(__file__).resolve().parents[2]
 SERVICE_HEADER = ROOT / "firmware" / "c" / "m4" / "board_service.h"
 BOARD_HEADER = ROOT / "firmware" / "c" / "wsp_board.h"
-CLOCK_HEADER = ROOT / "firmware" / "c" / "m4" / "board_clock.h"
 WIRE_HEADER = ROOT / "build" / "port" / "wire" / "wsp_wire.h"
 
 
@@ -46,7 +45,6 @@ class ServiceIds:
     calibration: int
     end_index: int
     link_names: tuple[str, ...]
-    calib_nops: int
 
     def is_service(self, msg: can.Message) -> bool:
         return msg.is_extended_id and msg.arbitration_id in (
@@ -74,7 +72,6 @@ def service_ids() -> ServiceIds:
         calibration=_int(d["BOARD_SERVICE_CALIBRATION_ID"]),
         end_index=_int(d["BOARD_SERVICE_END_INDEX"]),
         link_names=names,
-        calib_nops=_int(_defines(CLOCK_HEADER)["BOARD_CLOCK_CALIB_NOPS"]),
     )
 
 
@@ -150,8 +147,8 @@ class ClockCalibration:
 
 
 def calibration_from(data: bytes) -> ClockCalibration:
-    overhead, nops = struct.unpack_from("<II", data)
-    return ClockCalibration(overhead, nops, service_ids().calib_nops)
+    nops, overhead, nops_counts = struct.unpack_from("<HHI", data)
+    return ClockCalibration(overhead, nops_counts, nops)
 
 
 class TickProfile:

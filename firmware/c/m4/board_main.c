@@ -135,7 +135,9 @@ static void on_service(uint32_t id)
     } else if (id == BOARD_SERVICE_PROFILE_ID) {
         profile_on = 1u;
     } else if (id == BOARD_SERVICE_CALIBRATION_ID) {
-        send_service(id, calibration.overhead_counts, calibration.nops_counts);
+        /* the block's length with the counts: the host needs no copy of it */
+        send_service(id, BOARD_CLOCK_CALIB_NOPS | ((calibration.overhead_counts & 0xFFFFu) << 16),
+                     calibration.nops_counts);
     }
     board_uart_kick();
 }

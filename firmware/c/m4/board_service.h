@@ -14,9 +14,9 @@
  * BOARD_SERVICE_PROFILE_ID: turns the tick profile on. After each tick the board
  *   then sends data = SysTick counts the tick took (u32), counts from the start of
  *   the SysTick period to the start of the tick (u32; the realtime wake-up latency).
- * BOARD_SERVICE_CALIBRATION_ID: data = counts of an empty measurement (u32) and of
- *   BOARD_CLOCK_CALIB_NOPS nops (u32), taken at boot: counts per instruction under
- *   QEMU's -icount.
+ * BOARD_SERVICE_CALIBRATION_ID: data = the number of nops of the calibration block
+ *   (u16), the counts of an empty measurement (u16) and of the block (u32), taken at
+ *   boot: counts per instruction under QEMU's -icount.
  */
 #ifndef BOARD_SERVICE_H
 #define BOARD_SERVICE_H
