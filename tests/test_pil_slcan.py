@@ -217,3 +217,29 @@ def test_close_drives_the_valves_safe_and_refuses_frames_until_open(link: Link) 
     assert c.link["closes"] == 1 and c.link["opens"] == 2 and c.link["ticks"] == 1
     link.bridge.send_to_board(_sync(2))
     assert len(link.board_frames(3)) == 3
+
+
+def test_a_board_that_cannot_start_or_answer_is_one_error_line(tmp_path: Path) -> None:
+    import os
+    import subprocess
+    import sys
+
+    image = build_image("lockstep", "paper", None)
+    not_elf = tmp_path / "not-an-image.elf"
+    not_elf.write_text("not an ELF file\n")
+    venv_only = {**os.environ, "PATH": str(Path(sys.executable).parent)}  # no QEMU on it
+    cases = [
+        (tmp_path / "missing.elf", os.environ, 2, "firmware: error: no board image"),
+        (image, venv_only, 2, "firmware: error: qemu-system-arm is not installed"),
+        (not_elf, os.environ, 1, "firmware: stopped: the board does not answer on its UART"),
+    ]
+    for path, env, status, says in cases:
+        done = subprocess.run(
+            [sys.executable, "-m", "hil.pil", "--image", str(path), "--interface", "virtual",
+             "--channel", "pil-err", "--stats", str(tmp_path / "stats.json")],
+            capture_output=True, text=True, timeout=60, check=False, env=env,
+        )  # fmt: skip
+        err = done.stderr.strip().splitlines()
+        assert done.returncode == status, done.stderr
+        assert len(err) == 1 and err[0].startswith(says), err
+        assert "Traceback" not in done.stderr
