@@ -126,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"firmware: error: {exc}", file=sys.stderr)
         return 2
     log_path = args.qemu_log or (args.stats.parent / "qemu.log" if args.stats else None)
-    log: IO[bytes] = open(log_path, "wb") if log_path else open("/dev/null", "wb")  # noqa: SIM115
+    log: IO[bytes] = open(log_path or os.devnull, "wb")  # noqa: SIM115
     stats: dict[str, Any] = {"mode": args.mode, "controller": args.controller, "firmware": "m4"}
     if args.rt_priority and not lockstep:  # inherited by QEMU's threads
         stats["scheduling"] = set_realtime_priority(args.rt_priority, "firmware")
