@@ -37,7 +37,10 @@ def _drive(out: Path) -> int:
         with open(out / f"{name}.log", "w") as log:
             status[name] = subprocess.run(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
                                           check=False, timeout=900).returncode  # fmt: skip
-    rows = run_campaign(out / "campaign", REDUCED_SCENARIOS, REDUCED_FAULTS, firmware="m4")
+    # One guest session runs one board image: the campaign uses the cases' controller.
+    rows = run_campaign(
+        out / "campaign", REDUCED_SCENARIOS, REDUCED_FAULTS, controller="paper", firmware="m4"
+    )
     status["campaign"] = 0 if all(r["passed"] for r in rows) else 1
     (out / "status.json").write_text(json.dumps(status))
     return 0

@@ -2,8 +2,9 @@
 
 An image is built for one calibration (the headers of the host C firmware's build
 directory, ``hil.firmwares.c_build_dir``: same calibration, same constants), one tick
-source (``lockstep``: Sync; ``realtime``: SysTick) and one controller (``paper``: the
-core drives the valves; ``off``: never energised):
+source (``lockstep``: Sync; ``realtime``: SysTick) and one controller (``paper`` or
+``adaptive``: the core drives the valves, with that controller's calibration, whose
+``[logic] mode`` picks the logic; ``off``: never energised):
 ``build/port/m4-board/<key>/<mode>-<controller>.elf``.
 """
 
@@ -16,7 +17,7 @@ from hil.firmwares import ROOT, FirmwareError, c_build_dir
 
 BOARD_BUILD_DIR = ROOT / "build" / "port" / "m4-board"
 MODES = ("lockstep", "realtime")
-CONTROLLERS = ("paper", "off")
+CONTROLLERS = ("paper", "adaptive", "off")
 
 
 def image_path(mode: str, controller: str, pulses_per_rev: int | None) -> Path:
@@ -26,7 +27,7 @@ def image_path(mode: str, controller: str, pulses_per_rev: int | None) -> Path:
             f"no board image for mode {mode!r} and controller {controller!r}: modes "
             f"{', '.join(MODES)}, controllers {', '.join(CONTROLLERS)}"
         )
-    key = c_build_dir(pulses_per_rev).name
+    key = c_build_dir(controller, pulses_per_rev).name
     return BOARD_BUILD_DIR / key / f"{mode}-{controller}.elf"
 
 

@@ -54,7 +54,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m hil.pil", description=__doc__.splitlines()[0])
     add_bus_arguments(p)
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
-    p.add_argument("--controller", choices=("paper", "off"), default="paper")
+    p.add_argument("--controller", choices=("paper", "adaptive", "off"), default="adaptive")
+    p.add_argument(
+        "--nvm",
+        type=Path,
+        metavar="FILE",
+        help="accepted for the firmware command line; the emulated board keeps no "
+        "non-volatile memory (it powers up with factors of 1 and reports NO_NVM)",
+    )
     p.add_argument("--pulses-per-rev", type=int, help="the encoders' ppr the image is built for")
     p.add_argument("--stats", type=Path, help="write run statistics (JSON) here at exit")
     p.add_argument("--rt-priority", type=int, metavar="1-99", help="SCHED_FIFO for QEMU")
@@ -125,6 +132,12 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as exc:
         print(f"firmware: error: {exc}", file=sys.stderr)
         return 2
+    if args.nvm is not None:
+        print(
+            f"firmware: NVM NO_NVM: the emulated board keeps no non-volatile memory, "
+            f"{args.nvm} is not read or written; factors of 1",
+            file=sys.stderr,
+        )
     log_path = args.qemu_log or (args.stats.parent / "qemu.log" if args.stats else None)
     log: IO[bytes] = open(log_path or os.devnull, "wb")  # noqa: SIM115
     stats: dict[str, Any] = {"mode": args.mode, "controller": args.controller, "firmware": "m4"}

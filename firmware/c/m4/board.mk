@@ -5,7 +5,7 @@
 #
 #   build/port/m4-board/D/MODE-CONTROLLER.elf   D: the calibration's build directory of
 #       linux.mk (default: the shipped calibration), MODE lockstep|realtime (the tick
-#       source), CONTROLLER paper|off. hil/pil/ asks make for the one a run needs.
+#       source), CONTROLLER paper|adaptive|off. hil/pil/ asks make for the one a run needs.
 
 BRD_SRC_DIR := $(PORT_C)/m4
 BRD_DIR := $(PORT_DIR)/m4-board
@@ -19,7 +19,7 @@ BRD_DEPS := $(BRD_OWN_SRCS) $(BRD_OWN_HDRS) $(BRD_SHARED_SRCS) $(PORT_CORE_HDRS)
 # nano for memset/memcpy and libgcc for the 64-bit divisions.
 BRD_LDFLAGS := $(M4_ARCH) -nostartfiles --specs=nano.specs -T $(BRD_SRC_DIR)/board.ld \
 	-Wl,--gc-sections
-BRD_DEFAULT := $(BRD_DIR)/default/lockstep-paper.elf $(BRD_DIR)/default/realtime-paper.elf
+BRD_DEFAULT := $(BRD_DIR)/default/lockstep-adaptive.elf $(BRD_DIR)/default/realtime-adaptive.elf
 
 PORT_ALL += $(BRD_DEFAULT)
 
@@ -32,8 +32,10 @@ $$(BRD_DIR)/%/$(1)-$(3).elf: $$(FWL_DIR)/%/.headers $$(BRD_DEPS) | toolchain
 		$$(BRD_SHARED_SRCS) $$(BRD_LDFLAGS) -Wl,-Map,$$(@:.elf=.map) -o $$@
 endef
 $(eval $(call BRD_IMAGE_RULE,lockstep,1,paper,WSP_BOARD_CONTROLLER_ON))
+$(eval $(call BRD_IMAGE_RULE,lockstep,1,adaptive,WSP_BOARD_CONTROLLER_ON))
 $(eval $(call BRD_IMAGE_RULE,lockstep,1,off,WSP_BOARD_CONTROLLER_OFF))
 $(eval $(call BRD_IMAGE_RULE,realtime,0,paper,WSP_BOARD_CONTROLLER_ON))
+$(eval $(call BRD_IMAGE_RULE,realtime,0,adaptive,WSP_BOARD_CONTROLLER_ON))
 $(eval $(call BRD_IMAGE_RULE,realtime,0,off,WSP_BOARD_CONTROLLER_OFF))
 
 .PHONY: port-board-m4

@@ -27,6 +27,7 @@
 #include "board_slcan.h"
 #include "board_uart.h"
 #include "wsp_board.h"
+#include "wsp_board_facts.h"
 #include "wsp_calibration.h"
 
 #ifndef BOARD_LOCKSTEP
@@ -150,6 +151,9 @@ int main(void)
     board_clock_init((uint32_t)cal.tick_us);
     board_uart_init();
     wsp_board_init(&board, &cal, BOARD_CONTROLLER);
+    /* The emulated board has no non-volatile memory: factors of 1, NvmLoad NO_NVM
+     * (a real board reads its record here and passes WSP_BOARD_NVM_RECORD). */
+    (void)wsp_board_power_up(&board, WSP_NVM_NO_NVM, NULL, 0);
     calibration = board_clock_calibrate();
     board_link_init(&handlers);
     for (;;) {
