@@ -81,7 +81,7 @@ def main(args: argparse.Namespace) -> int:
         from hil.hil_run import HilSettings, uml_firmware_session
 
         # every run of the campaign: lockstep, paper (hil.campaign)
-        st = HilSettings(scenarios[0], firmware=args.firmware)
+        st = HilSettings(scenarios[0], firmware=firmware)
         with uml_firmware_session(st, out) as guest_env:
             rc = run_in_guest(
                 argv, cwd=os.getcwd(), env=guest_env, timeout_s=n * (args.timeout + 30) + 120,
