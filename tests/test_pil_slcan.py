@@ -19,7 +19,7 @@ import pytest
 
 from can_dbc import ENCODER_MESSAGES, Codec
 from firmware.board import Board
-from firmware.calibration import load_calibration
+from firmware.calibration import calibration_path, load_calibration
 from firmware.process import FirmwareNode
 from hil.pil.bridge import Bridge
 from hil.pil.image import build_image
@@ -119,7 +119,8 @@ def _python_reference(frames: list[can.Message]) -> list[tuple[int, bytes]]:
         can.Bus(interface="virtual", channel="pil-ref") as node_bus,
         can.Bus(interface="virtual", channel="pil-ref") as rx,
     ):
-        node = FirmwareNode(node_bus, Board(load_calibration()))
+        # the calibration of the image the tests open (build_image(..., "paper", ...))
+        node = FirmwareNode(node_bus, Board(load_calibration(calibration_path("paper", None))))
         for msg in frames:
             tick_no = node.handle(msg)
             if tick_no is not None:
@@ -145,18 +146,27 @@ def test_frames_through_the_board_equal_the_python_firmware(link: Link) -> None:
     for k in range(12):
         frames += [*_encoder_frames(k), _sync(k)]
     expected = _python_reference(frames)
-    assert len(expected) == 3 * 12
+    # Per tick: ValveCommand, WspStatus, WspCreep; and every 10th tick the two
+    # diagnostics frames (WspDiag1, WspDiag2) after them.
+    valve_id = CODEC.db.get_message_by_name("ValveCommand").frame_id
+    per_tick: list[list[tuple[int, bytes]]] = []
+    for f in expected:
+        if f[0] == valve_id:
+            per_tick.append([])
+        per_tick[-1].append(f)
+    assert len(per_tick) == 12
+    assert sorted({len(t) for t in per_tick}) == [3, 5]
     got: list[tuple[int, bytes]] = []
-    for k in range(12):  # lockstep: one tick's readings, its Sync, its three frames
+    for k in range(12):  # lockstep: one tick's readings, its Sync, that tick's frames
         for msg in frames[7 * k : 7 * k + 7]:
             link.bridge.send_to_board(msg)
-        got += [(m.arbitration_id, bytes(m.data)) for m in link.board_frames(3)]
+        got += [(m.arbitration_id, bytes(m.data)) for m in link.board_frames(len(per_tick[k]))]
     assert got == expected
     names = [
         CODEC.decode_message(can.Message(arbitration_id=i, data=d, is_extended_id=False))[0]
         for i, d in got
     ]
-    assert names == list(BOARD_FRAMES) * 12
+    assert [n for n in names if n in BOARD_FRAMES] == list(BOARD_FRAMES) * 12
     c = link.counters()
     assert c.link["frames_in"] == len(frames) and c.link["ticks"] == 12
     assert c.rejected == {}
