@@ -5,7 +5,9 @@ frames come from the Python firmware (``firmware.process.FirmwareNode``) fed the
 frames on a python-can ``virtual`` bus. What python-can sends on open is its own
 sequence (python-can's slcan.py): with a bitrate, ``C`` (refused: the channel is
 closed), ``S6``, an empty line (no CAN FD data bitrate), ``O``, and ``O`` again
-(refused: already open).
+(refused: already open). The first O brings the board's bus on: the glue powers up
+and sends its power-up diagnostics (WspDiag1, WspDiag2), as the Python firmware does
+at start.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ class Link:
         self.bridge = Bridge(board, bus)
         self.version: tuple[int | None, int | None] = (None, None)
         self.serial_number: str | None = None
+        self.power_up: list[can.Message] = []  # what the board sent when first opened
 
     def raw_line(self, text: bytes) -> None:
         """Bytes straight onto the UART (pyserial's port under python-can's bus)."""
@@ -81,6 +84,7 @@ def link(tmp_path: Path) -> Iterator[Link]:
         lk.version = board.get_version(5.0)  # type: ignore[attr-defined]
         lk.serial_number = board.get_serial_number(5.0)  # type: ignore[attr-defined]
         lk.bridge.start()
+        lk.power_up = lk.board_frames(2)
         yield lk
         lk.bridge.stop_down()
         lk.bridge.stop_up()
@@ -114,13 +118,15 @@ def _sync(k: int) -> can.Message:
 
 
 def _python_reference(frames: list[can.Message]) -> list[tuple[int, bytes]]:
-    """What the Python firmware sends for these frames, in order."""
+    """What the Python firmware sends at power-up (no NVM) and for these frames, in
+    order."""
     with (
         can.Bus(interface="virtual", channel="pil-ref") as node_bus,
         can.Bus(interface="virtual", channel="pil-ref") as rx,
     ):
         # the calibration of the image the tests open (build_image(..., "paper", ...))
         node = FirmwareNode(node_bus, Board(load_calibration(calibration_path("paper", None))))
+        node.power_up()  # no NVM file: NO_NVM, factors of 1, as the emulated board
         for msg in frames:
             tick_no = node.handle(msg)
             if tick_no is not None:
@@ -138,6 +144,12 @@ def test_python_cans_slcan_opens_the_board_as_an_adapter(link: Link) -> None:
     # python-can's open: C (closed: refused), S6, "", O, O (open: refused)
     assert c.link["opens"] == 1
     assert c.link["refused_commands"] == 2
+    # the first O powered the glue up: its diagnostics pair went out on the open bus
+    assert [m.arbitration_id for m in link.power_up] == [
+        CODEC.frame_id("WspDiag1"),
+        CODEC.frame_id("WspDiag2"),
+    ]
+    assert c.link["send_errors"] == 0 and c.link["tx_dropped"] == 0
     assert c.link["malformed_lines"] == 0 and c.link["unsupported_lines"] == 0
 
 
@@ -146,22 +158,26 @@ def test_frames_through_the_board_equal_the_python_firmware(link: Link) -> None:
     for k in range(12):
         frames += [*_encoder_frames(k), _sync(k)]
     expected = _python_reference(frames)
-    # Per tick: ValveCommand, WspStatus, WspCreep; and every 10th tick the two
-    # diagnostics frames (WspDiag1, WspDiag2) after them.
-    valve_id = CODEC.db.get_message_by_name("ValveCommand").frame_id
+    # First the power-up pair (WspDiag1, WspDiag2); then per tick: ValveCommand,
+    # WspStatus, WspCreep, and every 10th tick the diagnostics pair after them.
+    diag = [CODEC.frame_id("WspDiag1"), CODEC.frame_id("WspDiag2")]
+    assert [f[0] for f in expected[:2]] == diag
+    power_up, expected_ticks = expected[:2], expected[2:]
+    valve_id = CODEC.frame_id("ValveCommand")
     per_tick: list[list[tuple[int, bytes]]] = []
-    for f in expected:
+    for f in expected_ticks:
         if f[0] == valve_id:
             per_tick.append([])
         per_tick[-1].append(f)
     assert len(per_tick) == 12
     assert sorted({len(t) for t in per_tick}) == [3, 5]
+    assert [(m.arbitration_id, bytes(m.data)) for m in link.power_up] == power_up
     got: list[tuple[int, bytes]] = []
     for k in range(12):  # lockstep: one tick's readings, its Sync, that tick's frames
         for msg in frames[7 * k : 7 * k + 7]:
             link.bridge.send_to_board(msg)
         got += [(m.arbitration_id, bytes(m.data)) for m in link.board_frames(len(per_tick[k]))]
-    assert got == expected
+    assert got == expected_ticks
     names = [
         CODEC.decode_message(can.Message(arbitration_id=i, data=d, is_extended_id=False))[0]
         for i, d in got
@@ -225,8 +241,9 @@ def test_close_drives_the_valves_safe_and_refuses_frames_until_open(link: Link) 
     link.bridge.open_channel()  # python-can: slcan O
     c = link.counters()
     assert c.link["closes"] == 1 and c.link["opens"] == 2 and c.link["ticks"] == 1
-    link.bridge.send_to_board(_sync(2))
-    assert len(link.board_frames(3)) == 3
+    link.bridge.send_to_board(_sync(2))  # reopened: the same board, no second power-up
+    got = link.board_frames(3)
+    assert [m.arbitration_id for m in got] == [CODEC.frame_id(n) for n in BOARD_FRAMES]
 
 
 def test_a_board_that_cannot_start_or_answer_is_one_error_line(tmp_path: Path) -> None:

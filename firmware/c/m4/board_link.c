@@ -67,6 +67,7 @@ static void handle_line(void)
             state = parsed.kind == SLCAN_OPEN ? LINK_OPEN : LINK_LISTEN;
             counters.opens++;
             ok();
+            handlers->on_open(state == LINK_LISTEN);
         }
         break;
     case SLCAN_CLOSE:

@@ -20,6 +20,9 @@
 typedef struct {
     /* a frame received on an open channel, not a service request */
     void (*on_frame)(const wsp_frame_t *frame);
+    /* the host opened the channel (O or L on a closed one: the bus came on), after
+     * the CR reply; `listen_only` for L (the board may not transmit) */
+    void (*on_open)(int listen_only);
     /* the host closed the channel (C on an open channel), before the CR reply */
     void (*on_close)(void);
     /* a remote frame on a service identifier (board_service.h) */

@@ -91,6 +91,25 @@ static void on_frame(const wsp_frame_t *frame)
     }
 }
 
+/* The glue powers up when the bus first comes on (the host's first O or L): its
+ * power-up diagnostics are frames, and a closed channel is a CAN controller not yet
+ * bus-on, so sent before they could only fail. Ticks need an open channel in both
+ * tick sources, so this runs before the first tick. The emulated board has no
+ * non-volatile memory: factors of 1, NvmLoad NO_NVM (a real board reads its record
+ * and passes WSP_BOARD_NVM_RECORD). A later open (after C) is the same powered
+ * board's bus coming back: no second power-up. */
+static uint8_t powered_up;
+
+static void on_open(int listen_only)
+{
+    (void)listen_only; /* listen-only: the pair is counted in send_errors */
+    if (!powered_up) {
+        powered_up = 1u;
+        (void)wsp_board_power_up(&board, WSP_NVM_NO_NVM, NULL, 0);
+        board_uart_kick();
+    }
+}
+
 static void on_close(void) { wsp_board_safe_state(&board); }
 
 /* Counters still to send of a COUNTERS answer: sent as the transmit ring has room
@@ -143,17 +162,14 @@ static void on_service(uint32_t id)
     board_uart_kick();
 }
 
-static const board_link_handlers_t handlers = {on_frame, on_close, on_service};
+static const board_link_handlers_t handlers = {on_frame, on_open, on_close, on_service};
 
 int main(void)
 {
     static const wsp_core_consts_t cal = WSP_CALIBRATION_CONSTS;
     board_clock_init((uint32_t)cal.tick_us);
     board_uart_init();
-    wsp_board_init(&board, &cal, BOARD_CONTROLLER);
-    /* The emulated board has no non-volatile memory: factors of 1, NvmLoad NO_NVM
-     * (a real board reads its record here and passes WSP_BOARD_NVM_RECORD). */
-    (void)wsp_board_power_up(&board, WSP_NVM_NO_NVM, NULL, 0);
+    wsp_board_init(&board, &cal, BOARD_CONTROLLER); /* powered up in on_open */
     calibration = board_clock_calibrate();
     board_link_init(&handlers);
     for (;;) {
