@@ -3,15 +3,17 @@
     .venv/bin/python bench/bench_pil.py [--out DIR] [--scenario NAME] [--repeats N]
         [--no-realtime]
 
-1. HIL lockstep speed (lean: --tick-latches-only --truth-period 0.1) with the python,
-   c and m4 firmwares, in the same UML guest boot (or on the host's vcan0) and the
-   same run, interleaved (bench/bench_hil_firmware.py's driver and report);
-2. instructions per tick of the image measured in those m4 runs (-icount: SysTick
-   counts instructions; worst and median over every tick of every run);
+1. HIL lockstep speed (lean: --tick-latches-only --truth-period 0.1), in ticks per
+   second of wall time, with the python, c and m4 firmwares (paper controller) and
+   the m4 image of the adaptive controller, in the same UML guest boot (or on the
+   host's vcan0) and the same run, interleaved;
+2. instructions per tick of each m4 image measured in those runs (-icount: SysTick
+   counts instructions; the median over every tick of a run, median of the runs,
+   and the worst tick of all runs);
 3. the realtime run with m4 (QEMU on the host's clock, SysTick the 10 Hz tick): the
    jitter of the board's ValveCommand arrivals against a 100 ms schedule, and the
    board's own wake-up latency after its SysTick period began;
-4. flash and RAM of the whole image (arm-none-eabi-size: flash = text + data,
+4. flash and RAM of each whole image (arm-none-eabi-size: flash = text + data,
    RAM = data + bss, the 4 KiB stack included).
 The machine is shared: compare medians of more than one run.
 """
@@ -19,25 +21,84 @@ The machine is shared: compare medians of more than one run.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import statistics
 import subprocess
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-FIRMWARES = ["python", "c", "m4"]
+LEAN = ["--tick-latches-only", "--truth-period", "0.1"]
+TICK_S = 0.1  # the calibration's tick (one Sync per tick in lockstep)
 
 
-def _bench_hil_firmware():  # the driver and report of the per-firmware bench
-    spec = importlib.util.spec_from_file_location("bench_hil_firmware", ROOT / "bench" /
-                                                  "bench_hil_firmware.py")  # fmt: skip
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+class Loop(NamedTuple):
+    """One firmware and controller in the interleaved lockstep runs."""
+
+    firmware: str
+    controller: str
+
+    @property
+    def label(self) -> str:
+        return f"{self.firmware}-{self.controller}"
+
+
+LOOPS = [Loop("python", "paper"), Loop("c", "paper"), Loop("m4", "paper"), Loop("m4", "adaptive")]
+
+
+def inside(out: Path, scenario: str, repeats: int) -> int:
+    """The interleaved lockstep runs, where vcan0 is: OUT/<label>_<i>."""
+    for i in range(repeats):
+        for loop in LOOPS:
+            argv = [sys.executable, "-m", "hil.cli", "hil", "--scenario", scenario,
+                    "--controller", loop.controller, "--mode", "lockstep", "--firmware",
+                    loop.firmware, "--no-plots", "--out", str(out / f"{loop.label}_{i}"),
+                    *LEAN]  # fmt: skip
+            subprocess.run(argv, cwd=ROOT, stdout=subprocess.DEVNULL, check=False)
+    return 0
+
+
+def _runs(speed: Path, loop: Loop) -> list[tuple[dict, dict]]:
+    """(plant statistics, firmware statistics) of each run of `loop` that finished."""
+    runs = []
+    for d in sorted(speed.glob(f"{loop.label}_*")):
+        try:
+            plant = json.loads((d / "plant_stats.json").read_text())
+            fw = json.loads((d / "firmware_stats.json").read_text())
+        except (OSError, ValueError):
+            continue
+        runs.append((plant, fw))
+    return runs
+
+
+def report_speed(speed: Path) -> None:
+    print(f"{'loop':14s} {'ticks/s':>8s} {'x real time':>12s} runs (ticks/s each)")
+    for loop in LOOPS:
+        rates = [p["sim_time_s"] / TICK_S / p["wall_time_s"] for p, _ in _runs(speed, loop)]
+        if not rates:
+            print(f"{loop.label:14s} {'no run':>8s}")
+            continue
+        med = statistics.median(rates)
+        each = ", ".join(f"{r:.1f}" for r in rates)
+        print(f"{loop.label:14s} {med:8.1f} {med * TICK_S:12.2f} {len(rates)} ({each})")
+
+
+def report_instructions(speed: Path) -> None:
+    for loop in LOOPS:
+        if loop.firmware != "m4":
+            continue
+        ipt = [fw["instructions_per_tick"] for _, fw in _runs(speed, loop)
+               if fw.get("instructions_per_tick")]  # fmt: skip
+        if not ipt:
+            print(f"instructions per tick ({loop.label}): no run")
+            continue
+        median = statistics.median(x["median"] for x in ipt)
+        worst = max(x["worst"] for x in ipt)
+        first = [x["first_tick"] for x in ipt]
+        print(f"instructions per tick ({loop.label}, -icount): median {median:.0f}, "
+              f"worst {worst}, first tick {first} ({len(ipt)} runs)")  # fmt: skip
 
 
 def _in_vcan(argv: list[str], mode: str, scenario: str, out: Path) -> None:
@@ -78,36 +139,21 @@ def main() -> int:
     args = ap.parse_args()
     out = args.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
-    bhf = _bench_hil_firmware()
-    bhf.FIDELITY.pop("full")  # the lean loop: what the tests and the campaign run
     if args.inside:  # the interleaved runs, where vcan0 is
-        return int(bhf.inside(out / "speed", args.scenario, FIRMWARES, args.repeats))
+        return inside(out / "speed", args.scenario, args.repeats)
     from hil.hil_run import HilSettings, prepare_firmware
     from hil.pil.image import image_path
 
-    for fw in FIRMWARES:
-        prepare_firmware(HilSettings(args.scenario, firmware=fw))
+    for loop in LOOPS:
+        prepare_firmware(HilSettings(args.scenario, controller=loop.controller,
+                                     firmware=loop.firmware))  # fmt: skip
     speed = out / "speed"
     argv = [sys.executable, str(Path(__file__).resolve()), "--inside", "--out", str(out),
             "--scenario", args.scenario, "--repeats", str(args.repeats)]  # fmt: skip
     _in_vcan(argv, "lockstep", args.scenario, out)
-    print(f"HIL lockstep speed (lean), {args.scenario}, x real time (10 ticks/s = 1.0):")
-    bhf.report(speed, FIRMWARES)
-
-    insns: list[int] = []
-    worst_runs = []
-    for d in sorted(speed.glob("lean_m4_*")):
-        try:
-            st = json.loads((d / "firmware_stats.json").read_text())
-        except (OSError, ValueError):
-            continue
-        ipt = st.get("instructions_per_tick")
-        if ipt:
-            worst_runs.append(ipt["worst"])
-            insns.append(ipt["median"])
-    if insns:
-        print(f"instructions per tick (m4, -icount): median of run medians "
-              f"{statistics.median(insns):.0f}, worst {max(worst_runs)}")  # fmt: skip
+    print(f"HIL lockstep speed (lean), {args.scenario}, one Sync per tick (10 ticks/s = 1.0 x):")
+    report_speed(speed)
+    report_instructions(speed)
 
     if not args.no_realtime:
         rt = out / "realtime"
@@ -126,11 +172,12 @@ def main() -> int:
         except (OSError, ValueError, KeyError) as exc:
             print(f"realtime m4: no result ({exc})")
 
-    image = image_path("lockstep", "paper", None)
-    sizes = image_sizes(image)
-    print(f"image {image.relative_to(ROOT)}: flash {sizes['flash']} B (text {sizes['text']}, "
-          f"data {sizes['data']}), RAM {sizes['ram']} B (data + bss {sizes['bss']}, "
-          "4096 B of it the stack)")  # fmt: skip
+    for controller in ("paper", "adaptive"):
+        image = image_path("lockstep", controller, None)
+        sizes = image_sizes(image)
+        print(f"image {image.relative_to(ROOT)}: flash {sizes['flash']} B (text "
+              f"{sizes['text']}, data {sizes['data']}), RAM {sizes['ram']} B (data + bss "
+              f"{sizes['bss']}, 4096 B of it the stack)")  # fmt: skip
     return 0
 
 

@@ -190,7 +190,7 @@ def uml_session(
     if name == "m4":
         from hil.pil.uml import host_session
 
-        return host_session(run, log_dir)
+        return host_session(log_dir)  # the guest asks it for each run's image
     return contextlib.nullcontext({})
 
 

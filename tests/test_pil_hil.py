@@ -2,10 +2,13 @@
 
 One run of this file as a script (``python tests/test_pil_hil.py OUT``) makes every
 case on vcan0: lockstep runs of the paper scenario and of the dry one with the board,
-and the reduced fault campaign with ``--firmware m4``. On the host's vcan0 each run's
-``python -m hil.pil`` starts its own QEMU; otherwise the cases run in one UML guest
-boot, and the board's QEMU runs on the host for that session (hil.pil.uml), reset
-for every firmware start. The tests then judge the outputs here. When no vcan0 can
+with the paper controller and with the adaptive one (each run's image is built for
+its controller), and the reduced fault campaign with ``--firmware m4``. On the
+host's vcan0 each run's ``python -m hil.pil`` starts its own QEMU; otherwise the
+cases run in one UML guest boot, and the board's QEMU runs on the host for that
+session (hil.pil.uml), started afresh with the run's image for every firmware start.
+The tests then judge the outputs here, against the in-process simulation computed
+now (``wsp sim``: the controllers as they are, no stored numbers). When no vcan0 can
 be had they FAIL: a HIL check that did not run is not a pass.
 """
 
@@ -15,14 +18,24 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 LEAN = ["--tick-latches-only", "--truth-period", "0.1"]
+
+
+class Case(NamedTuple):
+    scenario: str
+    controller: str
+
+
 CASES = {
-    "m4_paper": ["--scenario", "paper-degraded-loaded", *LEAN],
-    "m4_dry": ["--scenario", "dry-loaded-30", *LEAN],
+    "m4_paper": Case("paper-degraded-loaded", "paper"),
+    "m4_dry": Case("dry-loaded-30", "paper"),
+    "m4_adaptive": Case("paper-degraded-loaded", "adaptive"),
+    "m4_adaptive_dry": Case("dry-loaded-30", "adaptive"),
 }
 
 
@@ -31,13 +44,14 @@ def _drive(out: Path) -> int:
     from hil.campaign import REDUCED_FAULTS, REDUCED_SCENARIOS, run_campaign
 
     status: dict[str, int] = {}
-    for name, args in CASES.items():
+    for name, case in CASES.items():
         argv = [sys.executable, "-m", "hil.cli", "hil", "--firmware", "m4", "--mode",
-                "lockstep", "--no-plots", "--out", str(out / name), *args]  # fmt: skip
+                "lockstep", "--no-plots", "--out", str(out / name), "--scenario",
+                case.scenario, "--controller", case.controller, *LEAN]  # fmt: skip
         with open(out / f"{name}.log", "w") as log:
             status[name] = subprocess.run(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
                                           check=False, timeout=900).returncode  # fmt: skip
-    # One guest session runs one board image: the campaign uses the cases' controller.
+    # The reduced campaign on the paper controller's image.
     rows = run_campaign(
         out / "campaign", REDUCED_SCENARIOS, REDUCED_FAULTS, controller="paper", firmware="m4"
     )
@@ -72,8 +86,9 @@ def pil_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from hil.vcan import host_has_vcan
 
     out = tmp_path_factory.mktemp("pil")
+    for case in CASES.values():  # builds the images (and the toolchain if missing)
+        prepare_firmware(HilSettings(case.scenario, controller=case.controller, firmware="m4"))
     st = HilSettings("paper-degraded-loaded", firmware="m4")
-    prepare_firmware(st)  # builds the image (and the toolchain if missing)
     argv = [sys.executable, str(Path(__file__).resolve()), str(out)]
     if host_has_vcan("vcan0") and host_has_vcan("vcan1"):
         rc = subprocess.run(argv, cwd=ROOT, check=False, timeout=3000).returncode
@@ -94,17 +109,16 @@ def _status(out: Path) -> dict[str, int]:
     return json.loads((out / "status.json").read_text())
 
 
-@pytest.mark.parametrize(
-    "name,scenario", [("m4_paper", "paper-degraded-loaded"), ("m4_dry", "dry-loaded-30")]
-)
-def test_m4_lockstep_equals_in_process_sim(pil_out: Path, name: str, scenario: str) -> None:
+@pytest.mark.parametrize("name", list(CASES))
+def test_m4_lockstep_equals_in_process_sim(pil_out: Path, name: str) -> None:
     from test_hil import _offline_ticks
 
     from hil.trace import read_trace
 
     assert _status(pil_out)[name] == 0, (pil_out / f"{name}.log").read_text()[-2000:]
     trace = read_trace(pil_out / name / "trace.log")
-    expected, distance = _offline_ticks(scenario, "paper")
+    scenario, controller = CASES[name]
+    expected, distance = _offline_ticks(scenario, controller)
     answered = trace.valve_commands[: len(expected)]
     got = [(vc.no, vc.nc) for vc in answered]
     assert [vc.tick for vc in answered] == list(range(len(expected)))
@@ -115,7 +129,7 @@ def test_m4_lockstep_equals_in_process_sim(pil_out: Path, name: str, scenario: s
     )
     assert len(got) == len(expected)
     m = json.loads((pil_out / name / "metrics.json").read_text())
-    assert m["stopped"] is True and m["firmware"] == "m4"
+    assert m["stopped"] is True and m["firmware"] == "m4" and m["controller"] == controller
     assert abs(m["stopping_distance_m"] - distance) <= 0.0015  # the Stop frame's 1 mm LSB
     assert m["firmware_exit"] == 0 and m["plant_exit"] == 0
     last = trace.valve_commands[-1]  # the board's answer to slcan C: valves de-energised
@@ -123,7 +137,7 @@ def test_m4_lockstep_equals_in_process_sim(pil_out: Path, name: str, scenario: s
     assert len(trace.valve_commands) == len(expected) + 1
 
 
-@pytest.mark.parametrize("name", ["m4_paper", "m4_dry"])
+@pytest.mark.parametrize("name", list(CASES))
 def test_replay_of_the_m4_trace_is_identical(pil_out: Path, name: str) -> None:
     done = subprocess.run(
         [sys.executable, "-m", "hil.cli", "replay", str(pil_out / name)],
@@ -133,9 +147,10 @@ def test_replay_of_the_m4_trace_is_identical(pil_out: Path, name: str) -> None:
     assert "IDENTICAL" in done.stdout
 
 
-def test_board_statistics_come_over_its_service_channel(pil_out: Path) -> None:
-    fw = json.loads((pil_out / "m4_paper" / "firmware_stats.json").read_text())
-    m = json.loads((pil_out / "m4_paper" / "metrics.json").read_text())
+@pytest.mark.parametrize("name", list(CASES))
+def test_board_statistics_come_over_its_service_channel(pil_out: Path, name: str) -> None:
+    fw = json.loads((pil_out / name / "firmware_stats.json").read_text())
+    m = json.loads((pil_out / name / "metrics.json").read_text())
     assert fw["counters_complete"] is True
     ticks = m["valve_command_frames"] - 1  # one per Sync, plus the safe-state command
     assert fw["ticks"] == ticks and fw["ticks_profiled"] == ticks

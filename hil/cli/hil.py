@@ -115,14 +115,11 @@ def main(args: argparse.Namespace) -> int:
         from hil.hil_run import HilSettings, prepare_firmware, uml_firmware_session
         from hil.uml import run_in_guest
 
-        # Built here, before the guest boots (it sees these files): errors as one line.
-        prepare_firmware(
-            HilSettings(args.scenario, mode=args.mode, interface=args.interface,
-                        firmware=args.firmware)
-        )  # fmt: skip
-        args.out.mkdir(parents=True, exist_ok=True)
         st = HilSettings(args.scenario, controller=args.controller, mode=args.mode,
                          interface=args.interface, firmware=args.firmware)  # fmt: skip
+        # Built here, before the guest boots (it sees these files): errors as one line.
+        prepare_firmware(st)
+        args.out.mkdir(parents=True, exist_ok=True)
         with uml_firmware_session(st, args.out.resolve()) as guest_env:
             rc = run_in_guest(
                 guest_argv(args),

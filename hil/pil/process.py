@@ -151,14 +151,8 @@ def main(argv: list[str] | None = None) -> int:
         guest = guest_board()
         if guest is not None:  # the host runs the board (hil.pil.uml)
             qemu = guest
-            if not args.image and guest.image != image:
-                raise UserError(
-                    f"the board this guest was started with runs {guest.image}, but this run "
-                    f"needs {image}: start the guest for these settings"
-                )
-            guest.reset()
+            stats["qemu"] = {"host": guest.start(settings)}
             uart = guest.uart
-            stats["qemu"] = {"host": guest.qemu_argv}
         else:
             local = QemuBoard(settings, log)
             qemu = local

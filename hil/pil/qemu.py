@@ -3,7 +3,8 @@
 The UART is a pty (``-serial pty``): a local device node that pyserial, and with it
 python-can's ``slcan`` interface, opens as it opens a USB-CAN adapter's /dev/ttyACM0.
 No network socket is opened. QEMU prints the pty's path when it starts; its further
-output goes to a log file.
+output goes to a log file. (For a guest session, hil.pil.uml gives QEMU a pty that
+outlives it instead: ``uart="stdio"``, QEMU's standard input and output.)
 
 Clock: with ``icount_shift`` N (lockstep runs) QEMU's virtual clock advances 2^N ns
 per executed instruction (``-icount shift=N,sleep=on``: while the board sleeps in WFI
@@ -33,7 +34,6 @@ QEMU = "qemu-system-arm"
 MACHINE = "mps2-an386"
 ICOUNT_SHIFT = 7  # 128 ns per instruction: SysTick (25 MHz) advances 3.2 counts per instruction
 _PTY_LINE = re.compile(rb"char device redirected to (/dev/pts/\d+) \(label (\w+)\)")
-MONITOR_LABEL = "monitor"
 
 
 class QemuError(UserError):
@@ -44,7 +44,7 @@ class QemuError(UserError):
 class QemuSettings:
     image: Path
     icount_shift: int | None = None
-    monitor: bool = False  # QEMU's human monitor on a second pty (system_reset from a guest)
+    uart: str = "pty"  # "pty": QEMU makes one and prints its path; "stdio": QEMU's stdin/stdout
     start_timeout_s: float = 20.0
 
     def argv(self) -> list[str]:
@@ -56,12 +56,7 @@ class QemuSettings:
             "-monitor",
             "none",
             "-serial",
-            "pty",
-            *(
-                ["-chardev", f"pty,id={MONITOR_LABEL}", "-mon", f"chardev={MONITOR_LABEL}"]
-                if self.monitor
-                else []
-            ),
+            self.uart,
             "-kernel",
             str(self.image),
             *(["-icount", f"shift={self.icount_shift},sleep=on"] if self.icount_shift else []),
@@ -69,8 +64,7 @@ class QemuSettings:
 
 
 class QemuBoard:
-    """A running QEMU; `pty` is the board's UART, `monitor_pty` QEMU's monitor (with
-    `settings.monitor`). `stop()` ends it (also by SIGKILL)."""
+    """A running QEMU; `pty` is the board's UART. `stop()` ends it (also by SIGKILL)."""
 
     def __init__(self, settings: QemuSettings, log: IO[bytes]) -> None:
         self.settings = settings
@@ -92,18 +86,15 @@ class QemuBoard:
             ) from None
         except OSError as exc:
             raise QemuError(f"{QEMU} could not be started: {exc}") from None
-        self.monitor_pty = ""
         try:
-            ptys = self._read_ptys(2 if settings.monitor else 1)
-            self.pty = ptys["serial0"]
-            self.monitor_pty = ptys.get(MONITOR_LABEL, "")
+            self.pty = self._read_ptys()["serial0"]
         except BaseException:
             self.stop()
             raise
         self._drain = threading.Thread(target=self._copy_output, name="qemu-log", daemon=True)
         self._drain.start()
 
-    def _read_ptys(self, n: int) -> dict[str, str]:
+    def _read_ptys(self) -> dict[str, str]:
         assert self.proc.stdout is not None
         fd = self.proc.stdout.fileno()
         seen = b""
@@ -117,7 +108,7 @@ class QemuBoard:
                 seen += chunk
                 self.log.write(chunk)
                 found = {m[2].decode(): m[1].decode() for m in _PTY_LINE.finditer(seen)}
-                if len(found) >= n and "serial0" in found:
+                if "serial0" in found:
                     return found
             elif self.proc.poll() is not None:
                 break
@@ -144,18 +135,25 @@ class QemuBoard:
 
     def stop(self, timeout_s: float = 5.0) -> int:
         """End QEMU (SIGTERM, then SIGKILL to its session) and return its status."""
-        if self.proc.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError, PermissionError):
-                    os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait()
+        end_qemu(self.proc, timeout_s)
         if hasattr(self, "_drain"):
             self._drain.join(2.0)  # QEMU's end closes the pipe: the copy ends
         if self.proc.stdout is not None:
             with contextlib.suppress(OSError):
                 self.proc.stdout.close()
         return int(self.proc.returncode)
+
+
+def end_qemu(proc: subprocess.Popen[bytes], timeout_s: float = 5.0) -> int:
+    """End a QEMU started in its own session: SIGTERM, then SIGKILL to the session;
+    returns its exit status."""
+    if proc.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    return int(proc.returncode)
