@@ -3,7 +3,8 @@
 One run of this file as a script (``python tests/test_pil_hil.py OUT``) makes every
 case on vcan0: lockstep runs of the paper scenario and of the dry one with the board,
 with the paper controller and with the adaptive one (each run's image is built for
-its controller), and the reduced fault campaign with ``--firmware m4``. On the
+its controller), and the reduced fault campaign with ``--firmware m4`` (the default
+controller, adaptive). On the
 host's vcan0 each run's ``python -m hil.pil`` starts its own QEMU; otherwise the
 cases run in one UML guest boot, and the board's QEMU runs on the host for that
 session (hil.pil.uml), started afresh with the run's image for every firmware start.
@@ -51,10 +52,9 @@ def _drive(out: Path) -> int:
         with open(out / f"{name}.log", "w") as log:
             status[name] = subprocess.run(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
                                           check=False, timeout=900).returncode  # fmt: skip
-    # The reduced campaign on the paper controller's image.
-    rows = run_campaign(
-        out / "campaign", REDUCED_SCENARIOS, REDUCED_FAULTS, controller="paper", firmware="m4"
-    )
+    # The reduced campaign as `wsp faults --reduced --firmware m4` runs it: the default
+    # controller's image (the guest session starts each run's own).
+    rows = run_campaign(out / "campaign", REDUCED_SCENARIOS, REDUCED_FAULTS, firmware="m4")
     status["campaign"] = 0 if all(r["passed"] for r in rows) else 1
     (out / "status.json").write_text(json.dumps(status))
     return 0
@@ -86,7 +86,10 @@ def pil_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from hil.vcan import host_has_vcan
 
     out = tmp_path_factory.mktemp("pil")
-    for case in CASES.values():  # builds the images (and the toolchain if missing)
+    from hil.campaign import CONTROLLER, REDUCED_SCENARIOS
+
+    runs = [*CASES.values(), *(Case(s, CONTROLLER) for s in REDUCED_SCENARIOS)]
+    for case in runs:  # builds the images (and the toolchain if missing)
         prepare_firmware(HilSettings(case.scenario, controller=case.controller, firmware="m4"))
     st = HilSettings("paper-degraded-loaded", firmware="m4")
     argv = [sys.executable, str(Path(__file__).resolve()), str(out)]
@@ -164,7 +167,11 @@ def test_board_statistics_come_over_its_service_channel(pil_out: Path, name: str
 
 
 def test_reduced_fault_campaign_passes_with_m4(pil_out: Path) -> None:
+    from hil import campaign
+
     summary = json.loads((pil_out / "campaign" / "faults.json").read_text())
+    assert summary["controller"] == campaign.CONTROLLER  # what `wsp faults` runs by default
+    assert [r["fault"] for r in summary["rows"]] == list(campaign.REDUCED_FAULTS)
     assert summary["runs"] > 0 and summary["passed"] == summary["runs"], summary
     assert _status(pil_out)["campaign"] == 0
 

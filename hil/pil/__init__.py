@@ -6,5 +6,7 @@ interface and bridged onto the HIL bus, in place of the firmware process.
 - ``qemu``: QEMU with the image, its UART on a pseudo-terminal;
 - ``service``: the board's service frames (counters, tick profile, clock calibration);
 - ``bridge``: frames between the board's slcan link and the CAN bus;
+- ``uml``: the board's QEMU on the host for a UML guest session, a fresh one with
+  each run's image;
 - ``__main__``: ``python -m hil.pil``, the firmware process's command line.
 """
