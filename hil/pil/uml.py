@@ -145,6 +145,10 @@ class HostBoard:
                     start_new_session=True,
                     preexec_fn=die_with_parent,
                 )
+        except FileNotFoundError:
+            raise UserError(
+                f"{QEMU} is not installed: run `make toolchain` (Debian package qemu-system-arm)"
+            ) from None
         except OSError as exc:
             raise UserError(f"{QEMU} could not be started: {exc}") from None
         try:
