@@ -4,10 +4,10 @@ One run of this file as a script (``python tests/test_pil_hil.py OUT``) makes ev
 case on vcan0: lockstep runs of the paper scenario and of the dry one with the board,
 with the paper controller and with the adaptive one (each run's image is built for
 its controller), and the reduced fault campaign with ``--firmware m4`` (the default
-controller, adaptive). On the
-host's vcan0 each run's ``python -m hil.pil`` starts its own QEMU; otherwise the
-cases run in one UML guest boot, and the board's QEMU runs on the host for that
-session (hil.pil.uml), started afresh with the run's image for every firmware start.
+controller, adaptive). On the host's vcan0 each run's ``python -m hil.pil`` starts
+its own QEMU; otherwise the cases run in one UML guest boot, and the board's QEMU
+runs on the host for that session (hil.pil.uml), started afresh with the run's image
+for every firmware start.
 The tests then judge the outputs here, against the in-process simulation computed
 now (``wsp sim``: the controllers as they are, no stored numbers). When no vcan0 can
 be had they FAIL: a HIL check that did not run is not a pass.
@@ -81,13 +81,12 @@ def _qemu_processes(image_dir: Path) -> list[int]:
 
 @pytest.fixture(scope="module")
 def pil_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from hil.campaign import CONTROLLER, REDUCED_SCENARIOS
     from hil.hil_run import HilSettings, prepare_firmware, uml_firmware_session
     from hil.pil.image import BOARD_BUILD_DIR
     from hil.vcan import host_has_vcan
 
     out = tmp_path_factory.mktemp("pil")
-    from hil.campaign import CONTROLLER, REDUCED_SCENARIOS
-
     runs = [*CASES.values(), *(Case(s, CONTROLLER) for s in REDUCED_SCENARIOS)]
     for case in runs:  # builds the images (and the toolchain if missing)
         prepare_firmware(HilSettings(case.scenario, controller=case.controller, firmware="m4"))
