@@ -74,6 +74,8 @@ from firmware.faults import (
 from firmware.fixed import (
     ACCEL_FILTER_SHIFT,
     I32_MAX,
+    PRESS_SEGS,
+    Q16_ONE,
     U16_MASK,
     WHEEL_FACTOR_ONE,
     div_trunc,
@@ -88,11 +90,18 @@ from firmware.safety import (
     standstill_reset,
 )
 from firmware.slide_logic import BOGIE_FILL, BOGIE_HOLD, BOGIE_OFF, BOGIE_RELEASE, creep_q16
-from firmware.state import N_BOGIES, N_WHEELSETS, CoreInputs, CoreOutputs, CoreState
+from firmware.state import (
+    N_BOGIES,
+    N_WHEELSETS,
+    PRESS_POINTS,
+    CoreInputs,
+    CoreOutputs,
+    CoreState,
+)
 from firmware.tick_end import finish
 from firmware.wheel_speed import update_wheel
 
-RUN_MAX = 0xFFFF  # uint16 saturation of learn_run, learn_ticks, mod_timer
+RUN_MAX = 0xFFFF  # uint16 saturation of learn_run, learn_ticks
 STEP_MAX = 0xFF  # uint8 saturation of step_count
 FAR = 1 << 30  # int32 sentinel above any creep or speed change used here
 TRUST_TICKS = 4  # learning updates after which the band is no longer added to the limits
@@ -156,12 +165,18 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
 
     prev_v = st.v_est  # int32 Q16.16
     prev_ready = st.v_est_ready
+    amin = st.amin_dt_ad  # int32 Q16.16 per tick
+    b = 0
+    while b < N_BOGIES:
+        if st.mod_active[b] != 0:
+            amin = st.amin_dt_mod  # modulating: the rail is low, so is the deceleration
+        b += 1
     if v_max >= 0:
-        v_est = estimate(v_max, prev_v, prev_ready, st.amin_dt_ad)
+        v_est = estimate(v_max, prev_v, prev_ready, amin)
         st.v_est = v_est
         st.v_est_ready = 1
     elif prev_ready != 0:
-        v_est = extrapolate(prev_v, st.amin_dt_ad)
+        v_est = extrapolate(prev_v, amin)
         st.v_est = v_est
         faults |= NO_VALID_WHEEL
     else:
@@ -205,6 +220,7 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
             no_cmd[b] = 0
             nc_cmd[b] = 0
             st.prev_mode[b] = BOGIE_FILL
+            track_pressure(st, b, BOGIE_FILL)
             b += 1
     else:
         active = 0 if v_est < st.cutoff else 1
@@ -228,9 +244,10 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
             no_cmd[b] = 1 if mode >= BOGIE_HOLD else 0
             nc_cmd[b] = 1 if mode == BOGIE_RELEASE else 0
             st.prev_mode[b] = mode
+            track_pressure(st, b, mode)
             b += 1
 
-    finish(st, out, faults, v_est, viol_before, st.amin_dt_ad)
+    finish(st, out, faults, v_est, viol_before, amin)
 
 
 def learn(st: CoreState, v_est: int, n_fresh: int, unusable: int) -> int:
@@ -319,10 +336,10 @@ def learn(st: CoreState, v_est: int, n_fresh: int, unusable: int) -> int:
 def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, active: int) -> int:
     """Bogie b's state this tick (module doc).  ``creep``: this tick's creep per
     wheelset (Q16); ``dv_est``: v_est's change (Q16.16 per tick); ``lim``: the bogie's
-    creep limit (Q16).  Updates mod_active, mod_timer, step_count and target of b."""
+    creep limit (Q16).  Updates mod_active, step_count, hold_len, p_slip and target of
+    b; p_est is what the previous ticks' commands left in the cylinder."""
     if active == 0:
         st.mod_active[b] = 0
-        st.mod_timer[b] = 0
         return BOGIE_OFF
     ready = st.ready
     fresh = st.fresh
@@ -355,11 +372,12 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
                 over += 1
         j += 1
     prev = st.prev_mode[b]
+    p = st.p_est[b]  # int32 Q16 bar
     if exc > 0 or sliding != 0:
         if over == 0:
             mode = BOGIE_HOLD  # every wheelset over the limit is coming back
-        elif prev == BOGIE_RELEASE and rel_min > -(st.slide_dv >> 1) and exc <= lim:
-            mode = BOGIE_HOLD  # the pulse stopped the deceleration: watch it act
+        elif prev == BOGIE_RELEASE and exc <= lim:
+            mode = BOGIE_HOLD  # a one-tick pulse, then watch it act
         else:
             mode = BOGIE_RELEASE
         if sliding != 0 and exc <= 0 and prev != BOGIE_RELEASE:
@@ -371,21 +389,18 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
                 t = st.target_min
             st.target[b] = t
         if mode == BOGIE_RELEASE:
-            if prev != BOGIE_RELEASE and prev != BOGIE_HOLD:
-                st.debt[b] = 0  # a new runaway: count its release ticks afresh
-            if st.debt[b] < STEP_MAX:
-                st.debt[b] += 1
+            # The wheel could not take this pressure: remember the lowest such one since
+            # the last fill (a fill step, or the rail getting worse under a hold).
+            if st.filled[b] != 0 or st.mod_active[b] == 0 or p < st.p_slip[b]:
+                st.p_slip[b] = p
             st.mod_active[b] = 1
-            st.mod_timer[b] = 0
             st.step_count[b] = 0
+            st.hold_len[b] = st.reapply_hold_near
         return mode
     if st.mod_active[b] == 0:
         return BOGIE_FILL
-    if st.mod_timer[b] < RUN_MAX:
-        st.mod_timer[b] += 1
-    if st.mod_timer[b] > st.mod_end_ticks:
-        st.mod_active[b] = 0
-        st.step_count[b] = 0
+    if p >= st.p_end:
+        st.mod_active[b] = 0  # back at the full application: modulation is over
         return BOGIE_FILL
     if recovering != 0:
         return BOGIE_HOLD
@@ -395,16 +410,51 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
         if t > st.target_max:
             t = st.target_max
         st.target[b] = t
-    # Back quickly to just below the pressure of the last runaway (one fill step for
-    # each release tick it took, but one), then on slowly.
-    hold = st.reapply_hold_near
-    if st.debt[b] > 1 and exc <= -(lim >> 1):
-        hold = st.reapply_hold
+    # Quick steps back to just below the pressure of the last runaway, then slow ones,
+    # each spaced less than the one before while none causes a runaway.
+    slip = st.p_slip[b]
+    aim = slip - slip * st.reapply_gap // Q16_ONE  # int64 product, both >= 0
+    quick = 1 if p + press_step(st.fill_step, b, p, st.p_seg) <= aim else 0
+    hold = st.reapply_hold if quick != 0 else st.hold_len[b]
     if st.step_count[b] >= hold:
         st.step_count[b] = 0
-        if st.debt[b] > 0:
-            st.debt[b] -= 1
+        if quick == 0:
+            h = st.hold_len[b] >> 1
+            if h < st.reapply_hold:
+                h = st.reapply_hold
+            st.hold_len[b] = h
         return BOGIE_FILL
     if st.step_count[b] < STEP_MAX:
         st.step_count[b] += 1
     return BOGIE_HOLD
+
+
+def press_step(table: list[int], b: int, p: int, seg: int) -> int:
+    """Bogie b's per-tick pressure step (Q16 bar, >= 0) at pressure ``p`` (Q16 bar
+    gauge, clamped to the table), interpolated linearly in ``table`` (fill_step or
+    vent_step, spacing ``seg`` > 0)."""
+    if p < 0:
+        p = 0
+    k = p // seg  # both >= 0
+    if k >= PRESS_SEGS:
+        return table[b * PRESS_POINTS + PRESS_SEGS]
+    i = b * PRESS_POINTS + k
+    lo = table[i]
+    return lo + div_trunc((table[i + 1] - lo) * (p - k * seg), seg)
+
+
+def track_pressure(st: CoreState, b: int, mode: int) -> None:
+    """Advance bogie b's pressure estimate by one tick of ``mode``: OFF and FILL fill
+    toward the full application, RELEASE vents, HOLD keeps it."""
+    p = st.p_est[b]
+    if mode == BOGIE_RELEASE:
+        p -= press_step(st.vent_step, b, p, st.p_seg)
+        if p < 0:
+            p = 0
+        st.filled[b] = 0
+    elif mode != BOGIE_HOLD:
+        p += press_step(st.fill_step, b, p, st.p_seg)
+        if p > st.p_full:
+            p = st.p_full
+        st.filled[b] = 1
+    st.p_est[b] = p

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from firmware.state import N_WHEELSETS
+from firmware.state import N_BOGIES, N_WHEELSETS
 
 MAX_BANDS = 8
 
@@ -115,6 +115,9 @@ class Calibration:
     """s, of learning (or a valid load_factors) after which the factors count as learned."""
     a_min_mps2_adaptive: float = -1.2
     """m/s^2, deceleration bound of v_est in the adaptive logic (negative)."""
+    a_min_modulating_mps2: float = -0.8
+    """m/s^2, the same while any bogie modulates (the rail is then below the brake's
+    demand, and so is the wagon's deceleration)."""
     creep_target_init_pct: float = 4.0
     """%, the adaptive logic's starting creep target (it moves toward the adhesion peak)."""
     creep_target_min_pct: float = 1.5
@@ -131,11 +134,24 @@ class Calibration:
     reaccel_mps2: float = 1.0
     """m/s^2, a wheel re-accelerating this much faster than v_est is recovering: hold."""
     reapply_hold_ticks: int = 2
-    """ticks of hold between two one-tick fill steps while re-applying."""
+    """ticks of hold between two one-tick fill steps on the way back to just below the
+    pressure of the last runaway, and the shortest spacing of the slow steps above it."""
     reapply_hold_near_ticks: int = 16
-    """ticks of hold between two fill steps while creep is above half the limit."""
-    modulation_end_s: float = 3.0
-    """s without a release after which the bogie leaves modulation (plain fill)."""
+    """ticks of hold before the first slow fill step after a runaway (the spacing then
+    shrinks by a quarter, and one tick, per step that causes no runaway)."""
+    reapply_gap_pct: float = 10.0
+    """%, the quick re-application stops this far below the estimated cylinder pressure
+    of the last runaway."""
+    cylinder_full_bar_g: float = 3.6
+    """bar gauge, the cylinder pressure of a full application (the distributor's limit;
+    paper sec. 2): the source of the core's cylinder-pressure model."""
+    cylinder_volume_l: tuple[float, ...] = (16.0, 13.0, 16.0)
+    """L, the air volume of each bogie's cylinders (docs/physics.md, "Cylinders")."""
+    valve_conductance_dm3_s_bar: float = 10.0
+    """dm^3/(s bar), ISO 6358 sonic conductance C of the WSP valves (docs/physics.md,
+    "Valve flow (ISO 6358)")."""
+    valve_critical_ratio: float = 0.3
+    """ISO 6358 critical pressure ratio b of the WSP valves (same section)."""
 
 
 # (section, key, kind, low, high, hint).  kind: "int", "float", "floats".
@@ -167,6 +183,7 @@ _OPTIONAL: tuple[tuple[str, str, str, float, float, str], ...] = (
     ("adaptive", "learn_time_constant_s", "float", 0.2, 600.0, "a time in seconds, e.g. 3.2"),
     ("adaptive", "learned_after_s", "float", 0.1, 600.0, "a time in seconds, e.g. 10.0"),
     ("adaptive", "a_min_mps2", "float", -10.0, -0.01, "a negative deceleration, e.g. -1.2"),
+    ("adaptive", "a_min_modulating_mps2", "float", -10.0, -0.01, "a negative deceleration, e.g. -0.8"),
     ("adaptive", "creep_target_init_pct", "float", 0.1, 30.0, "percent creep, e.g. 4.0"),
     ("adaptive", "creep_target_min_pct", "float", 0.1, 30.0, "percent creep, e.g. 1.5"),
     ("adaptive", "creep_target_max_pct", "float", 0.1, 30.0, "percent creep, e.g. 12.0"),
@@ -176,10 +193,16 @@ _OPTIONAL: tuple[tuple[str, str, str, float, float, str], ...] = (
     ("adaptive", "reaccel_mps2", "float", 0.1, 50.0, "an acceleration, e.g. 1.0"),
     ("adaptive", "reapply_hold_ticks", "int", 0, 20, "a whole number of ticks, e.g. 2"),
     ("adaptive", "reapply_hold_near_ticks", "int", 0, 40, "a whole number of ticks, e.g. 8"),
-    ("adaptive", "modulation_end_s", "float", 0.1, 20.0, "a time in seconds, e.g. 3.0"),
+    ("adaptive", "reapply_gap_pct", "float", 0.0, 50.0, "a percentage, e.g. 10.0"),
+    ("adaptive", "cylinder_full_bar_g", "float", 0.5, 10.0, "a gauge pressure in bar, e.g. 3.6"),
+    ("adaptive", "cylinder_volume_l", "floats", 1.0, 100.0, "three volumes in litres, e.g. 16.0"),
+    ("adaptive", "valve_conductance_dm3_s_bar", "float", 0.5, 100.0, "dm^3/(s bar), e.g. 10.0"),
+    ("adaptive", "valve_critical_ratio", "float", 0.05, 0.9, "a pressure ratio, e.g. 0.3"),
 )
 _ATTR = {("adaptive", "a_min_mps2"): "a_min_mps2_adaptive"}
 """Dataclass attribute of a file key where the two differ."""
+ADAPTIVE_FIELDS = tuple(_ATTR.get((s, k), k) for s, k, *_ in _OPTIONAL if s == "adaptive")
+"""The Calibration fields of the ``[adaptive]`` section (the paper's logic reads none)."""
 
 
 def _number(v: Any) -> bool:
@@ -321,6 +344,13 @@ def _check_adaptive(cal: Calibration, source: str) -> None:
             f"{cal.creep_target_init_pct} is not within creep_target_min_pct "
             f"{cal.creep_target_min_pct} .. creep_target_max_pct {cal.creep_target_max_pct}",
             "order them min <= init <= max",
+        )
+    if len(cal.cylinder_volume_l) != N_BOGIES:
+        raise CalibrationError(
+            source,
+            "adaptive.cylinder_volume_l",
+            f"has {len(cal.cylinder_volume_l)} volumes",
+            f"give exactly {N_BOGIES}, one per bogie 1..3",
         )
 
 

@@ -53,6 +53,8 @@ from firmware.faults import (
 from firmware.fixed import (
     ACCEL_FILTER_GAIN,
     CLOCK_MOD,
+    PRESS_ONE_BAR,
+    PRESS_SEGS,
     Q16_ONE,
     U16_MASK,
     US_PER_S,
@@ -75,7 +77,15 @@ from firmware.slide_logic import (
     creep_q16,
     threshold_q16,
 )
-from firmware.state import N_WHEELSETS, CoreInputs, CoreOutputs, CoreState, CoreVars
+from firmware.state import (
+    N_BOGIES,
+    N_WHEELSETS,
+    PRESS_POINTS,
+    CoreInputs,
+    CoreOutputs,
+    CoreState,
+    CoreVars,
+)
 from firmware.tick_end import finish
 from firmware.wheel_speed import update_wheel
 
@@ -98,6 +108,8 @@ __all__ = [
 KMH_PER_MPS = 3.6
 MODE_PAPER = 0  # calibration [logic] mode = "paper": sec. 3 as published (below)
 MODE_ADAPTIVE = 1  # mode = "adaptive": firmware.adaptive
+P_ATM_BAR_A = 1.01325  # bar absolute, ISO 2533 standard atmosphere: where the NC valve vents
+PRESS_SUBSTEPS = 100  # Euler steps per tick of the pressure model's tables (init only)
 
 
 def init(calibration: Calibration, debug: bool = False) -> CoreState:
@@ -151,6 +163,7 @@ def _init_adaptive(st: CoreState, cal: Calibration) -> None:
     st.learn_shift = min(12, max(0, round(math.log2(max(1.0, cal.learn_time_constant_s / dt)))))
     st.learned_ticks = min(0xFFFF, max(1, round(cal.learned_after_s / dt)))
     st.amin_dt_ad = to_fixed(cal.a_min_mps2_adaptive * dt, q)
+    st.amin_dt_mod = to_fixed(cal.a_min_modulating_mps2 * dt, q)
     st.target_init = to_fixed(cal.creep_target_init_pct / 100.0, q)
     st.target_min = to_fixed(cal.creep_target_min_pct / 100.0, q)
     st.target_max = to_fixed(cal.creep_target_max_pct / 100.0, q)
@@ -159,7 +172,8 @@ def _init_adaptive(st: CoreState, cal: Calibration) -> None:
     st.reacc_dv = to_fixed(cal.reaccel_mps2 * dt, q)
     st.reapply_hold = cal.reapply_hold_ticks
     st.reapply_hold_near = cal.reapply_hold_near_ticks
-    st.mod_end_ticks = max(1, round(cal.modulation_end_s / dt))
+    st.reapply_gap = to_fixed(cal.reapply_gap_pct / 100.0, q)
+    _init_pressure_model(st, cal)
     j = 0
     while j < N_WHEELSETS:
         st.wheel_factor[j] = WHEEL_FACTOR_ONE
@@ -167,6 +181,58 @@ def _init_adaptive(st: CoreState, cal: Calibration) -> None:
     st.factors_learned = 0
     st.factor_status = 0
     st.learn_ticks = 0
+
+
+def _init_pressure_model(st: CoreState, cal: Calibration) -> None:
+    """The cylinder-pressure model's tables (firmware.adaptive, "Cylinder pressure").
+
+    For each bogie and each tabulated gauge pressure k * p_seg, the pressure change of
+    one tick of fill (from a source at the full application through the NO valve) and
+    of one tick of release (to the atmosphere through the NC valve), both by the ISO
+    6358 law: a cylinder of volume V (L) behind a valve of sonic conductance C
+    (dm^3/(s bar)) changes its absolute pressure at p_up * phi(p_down / p_up) / tau with
+    tau = V / C (isothermal, at the standard reference temperature), phi = 1 while
+    choked (ratio <= b), sqrt(1 - ((ratio - b) / (1 - b))^2) above.  Integrated over
+    the tick in PRESS_SUBSTEPS Euler steps.
+    """
+    dt = cal.tick_period_s
+    q = float(PRESS_ONE_BAR)
+    b_crit = cal.valve_critical_ratio
+    full = cal.cylinder_full_bar_g
+    st.p_full = to_fixed(full, q)
+    st.p_seg = max(1, st.p_full // PRESS_SEGS)
+    st.p_end = st.p_full - st.p_seg // 2
+    for b in range(N_BOGIES):
+        tau = cal.cylinder_volume_l[b] / cal.valve_conductance_dm3_s_bar
+        for k in range(PRESS_POINTS):
+            p0 = k * st.p_seg / q
+            i = b * PRESS_POINTS + k
+            st.fill_step[i] = to_fixed(_tick_change(p0, full, tau, dt, b_crit, True), q)
+            st.vent_step[i] = to_fixed(_tick_change(p0, full, tau, dt, b_crit, False), q)
+
+
+def _iso_phi(ratio: float, b_crit: float) -> float:
+    """ISO 6358 flow factor of a valve at downstream / upstream pressure ``ratio``."""
+    if ratio <= b_crit:
+        return 1.0
+    x = (ratio - b_crit) / (1.0 - b_crit)
+    return math.sqrt(max(0.0, 1.0 - x * x))
+
+
+def _tick_change(
+    p0_bar_g: float, full_bar_g: float, tau_s: float, dt_s: float, b_crit: float, fill: bool
+) -> float:
+    """|pressure change| (bar) of one tick of fill or release from p0_bar_g (gauge)."""
+    p = p0_bar_g + P_ATM_BAR_A
+    src = full_bar_g + P_ATM_BAR_A
+    h = dt_s / PRESS_SUBSTEPS
+    for _ in range(PRESS_SUBSTEPS):
+        if fill:
+            if p < src:
+                p = min(src, p + src * _iso_phi(p / src, b_crit) * h / tau_s)
+        elif p > P_ATM_BAR_A:
+            p = max(P_ATM_BAR_A, p - p * _iso_phi(P_ATM_BAR_A / p, b_crit) * h / tau_s)
+    return abs(p - (p0_bar_g + P_ATM_BAR_A))
 
 
 def load_factors(state: CoreState, factors: object) -> int:
@@ -243,11 +309,13 @@ def reset(state: CoreState) -> None:
     b = 0
     while b < 3:
         st.mod_active[b] = 0
-        st.mod_timer[b] = 0
         st.step_count[b] = 0
         st.target[b] = st.target_init
         st.prev_mode[b] = 0
-        st.debt[b] = 0
+        st.p_est[b] = 0
+        st.p_slip[b] = 0
+        st.hold_len[b] = 0
+        st.filled[b] = 0
         b += 1
 
 

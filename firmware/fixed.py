@@ -47,6 +47,12 @@ WHEEL_FACTOR (learned diameter correction, ``CoreVars.wheel_factor``): int32, Q8
     LSB (shift <= 12: 2.4e-4 %) short of it.
 ACCEL (per-tick speed change, firmware.adaptive): int32 Q16.16 m/s per tick;
     ``accel_f`` holds it filtered, times ACCEL_FILTER_GAIN (int32: |a| < 2**27 LSB).
+PRESSURE (the adaptive logic's cylinder-pressure estimate, ``CoreVars.p_est``): int32,
+    Q16 bar gauge (65536 = 1 bar).  Range [0, 10 bar] = [0, 655360] (the calibration
+    bounds the full pressure to 10 bar); resolution 2**-16 bar = 0.15 Pa.  The per-tick
+    fill and vent steps are tabulated by ``init`` at PRESS_SEGS + 1 evenly spaced
+    pressures (rounded to nearest, <= 0.5 LSB) and interpolated linearly with truncating
+    division (< 1 LSB more); a product step difference x offset is < 2**20 * 2**17.
 K_PULSE (per wheelset, computed in ``init``): int64, distance per pulse scaled so that
     ``speed_q16 = dc * K // dt_us``: K = round(2 pi R / ppr * 1e6 * 65536)
     (0.46 m, 100 ppr: K = 1 894 164 229, exact ...228.54).  Relative error <= 0.5 / K.
@@ -85,6 +91,9 @@ WHEEL_FACTOR_MIN = WHEEL_FACTOR_ONE - WHEEL_FACTOR_ONE // 10  # band <= 10 %
 WHEEL_FACTOR_MAX = WHEEL_FACTOR_ONE + WHEEL_FACTOR_ONE // 10
 ACCEL_FILTER_SHIFT = 3
 ACCEL_FILTER_GAIN = 1 << ACCEL_FILTER_SHIFT  # accel_f = 8 x the filtered change per tick
+PRESS_ONE_BAR = Q16_ONE  # 1 bar in the PRESSURE format
+PRESS_MAX = 10 * PRESS_ONE_BAR  # upper bound of the PRESSURE format
+PRESS_SEGS = 16  # segments of the cylinder-pressure step tables (firmware.adaptive)
 
 # --- documented worst-case errors (used by the tests, never by step) ----------------------
 SPEED_ERROR_LSB = 2  # measured wheel speed vs exact quotient, LSB of Q16.16

@@ -15,10 +15,12 @@ is a programming error outside the core's contract.
 
 from __future__ import annotations
 
-from firmware.fixed import WHEEL_FACTOR_ONE
+from firmware.fixed import PRESS_SEGS, WHEEL_FACTOR_ONE
 
 N_WHEELSETS = 6
 N_BOGIES = 3
+PRESS_POINTS = PRESS_SEGS + 1  # tabulated pressures per bogie (firmware.adaptive)
+PRESS_TABLE = N_BOGIES * PRESS_POINTS  # length of fill_step / vent_step
 N_FAULT_BITS = 32
 BOGIE_OF_WHEELSET = (0, 0, 1, 1, 2, 2)
 
@@ -108,11 +110,13 @@ _VAR_LISTS = (
     "corr_speed",
     "wheel_dv",
     "mod_active",
-    "mod_timer",
     "step_count",
     "target",
     "prev_mode",
-    "debt",
+    "p_est",
+    "p_slip",
+    "hold_len",
+    "filled",
 )
 
 
@@ -161,12 +165,16 @@ class CoreVars:
       learn_ticks     uint16 learning updates since init (saturating; kept by reset)
       accel_f         int32  filtered v_est change per tick, Q16.16 x ACCEL_FILTER_GAIN
     per bogie b:
-      mod_active[b]   uint8  the bogie is modulating (a release since modulation_end_s)
-      mod_timer[b]    uint16 ticks since its last release (saturating)
-      step_count[b]   uint8  hold ticks since its last re-application step
+      mod_active[b]   uint8  the bogie is modulating (from a release until the pressure
+                             estimate is back at the full application)
+      step_count[b]   uint8  hold ticks since its last re-application step or release
       target[b]       int32  Q16 creep target (moves toward the adhesion peak)
       prev_mode[b]    uint8  last tick's bogie state
-      debt[b]         uint8  release ticks of the last runaway not yet re-applied
+      p_est[b]        int32  Q16 bar gauge, estimated cylinder pressure after this
+                             tick's command (firmware.adaptive, "Cylinder pressure")
+      p_slip[b]       int32  Q16 bar gauge, p_est at the last runaway
+      hold_len[b]     uint8  hold ticks before the next slow re-application step
+      filled[b]       uint8  a fill tick since the bogie's last release tick
     """
 
     __slots__ = _VAR_SCALARS + _VAR_LISTS
@@ -202,11 +210,13 @@ class CoreVars:
         self.learn_ticks: int = 0
         self.accel_f: int = 0
         self.mod_active: list[int] = [0] * N_BOGIES
-        self.mod_timer: list[int] = [0] * N_BOGIES
         self.step_count: list[int] = [0] * N_BOGIES
         self.target: list[int] = [0] * N_BOGIES
         self.prev_mode: list[int] = [0] * N_BOGIES
-        self.debt: list[int] = [0] * N_BOGIES
+        self.p_est: list[int] = [0] * N_BOGIES
+        self.p_slip: list[int] = [0] * N_BOGIES
+        self.hold_len: list[int] = [0] * N_BOGIES
+        self.filled: list[int] = [0] * N_BOGIES
 
     def copy_from(self, other: CoreVars) -> None:
         """Overwrite this changing state with ``other``'s, in place (lists keep their
@@ -255,13 +265,21 @@ class CoreState(CoreVars):
       learn_shift     uint8  factor += (target - factor) / 2**learn_shift per update
       learned_ticks   uint16 learning updates after which the factors count as learned
       amin_dt_ad      int32  Q16.16 m/s per tick, the adaptive v_est deceleration bound
+      amin_dt_mod     int32  Q16.16 m/s per tick, the same while a bogie modulates
       target_init, target_min, target_max  int32 Q16 creep target and its bounds
       target_rise     int32  Q16 per tick, climb of the target while stable
       slide_dv        int32  Q16.16 m/s per tick (> 0), wheel-below-vehicle decel limit
       reacc_dv        int32  Q16.16 m/s per tick (> 0), re-acceleration that means recovery
-      reapply_hold    uint8  hold ticks between two fill steps
-      reapply_hold_near uint8 the same while creep is above half the bogie's limit
-      mod_end_ticks   uint16 ticks without a release that end modulation
+      reapply_hold    uint8  hold ticks between two quick fill steps, and the shortest
+                             spacing of the slow ones
+      reapply_hold_near uint8 hold ticks before the first slow step after a runaway
+      reapply_gap     int32  Q16 fraction of p_slip below which quick steps stop
+      p_full          int32  Q16 bar gauge, the full application (model source)
+      p_seg           int32  Q16 bar, p_full / PRESS_SEGS (table spacing, > 0)
+      p_end           int32  Q16 bar gauge, p_est at or above which modulation ends
+      fill_step[3*17] int32  Q16 bar, pressure rise of one fill tick at pressure
+                             k * p_seg (bogie b: entries 17 b .. 17 b + 16)
+      vent_step[3*17] int32  Q16 bar, pressure fall of one release tick, the same way
     """
 
     __slots__ = (
@@ -291,6 +309,7 @@ class CoreState(CoreVars):
         "learn_shift",
         "learned_ticks",
         "amin_dt_ad",
+        "amin_dt_mod",
         "target_init",
         "target_min",
         "target_max",
@@ -299,7 +318,12 @@ class CoreState(CoreVars):
         "reacc_dv",
         "reapply_hold",
         "reapply_hold_near",
-        "mod_end_ticks",
+        "reapply_gap",
+        "p_full",
+        "p_seg",
+        "p_end",
+        "fill_step",
+        "vent_step",
     )
 
     def __init__(self) -> None:
@@ -330,6 +354,7 @@ class CoreState(CoreVars):
         self.learn_shift: int = 0
         self.learned_ticks: int = 0
         self.amin_dt_ad: int = 0
+        self.amin_dt_mod: int = 0
         self.target_init: int = 0
         self.target_min: int = 0
         self.target_max: int = 0
@@ -338,4 +363,9 @@ class CoreState(CoreVars):
         self.reacc_dv: int = 0
         self.reapply_hold: int = 0
         self.reapply_hold_near: int = 0
-        self.mod_end_ticks: int = 0
+        self.reapply_gap: int = 0
+        self.p_full: int = 0
+        self.p_seg: int = 1
+        self.p_end: int = 0
+        self.fill_step: list[int] = [0] * PRESS_TABLE
+        self.vent_step: list[int] = [0] * PRESS_TABLE

@@ -273,7 +273,58 @@ class AdaptiveParams:
     reaccel_mps2: float = 1.0
     reapply_hold_ticks: int = 2
     reapply_hold_near_ticks: int = 16
-    modulation_end_s: float = 3.0
+    reapply_gap_pct: float = 10.0
+    a_min_modulating_mps2: float = -0.8
+    cylinder_full_bar_g: float = 3.6
+    cylinder_volume_l: tuple[float, ...] = (16.0, 13.0, 16.0)
+    valve_conductance_dm3_s_bar: float = 10.0
+    valve_critical_ratio: float = 0.3
+
+
+P_ATM_BAR = 1.01325  # the standard atmosphere the NC valve vents to, bar absolute
+
+
+def iso_tick_change(p0: float, full: float, tau: float, dt: float, b: float, fill: bool) -> float:
+    """|pressure change| (bar) of one tick of fill from a source at ``full`` or of
+    release to the atmosphere, from gauge ``p0``: ISO 6358 (dp_abs/dt = p_up phi / tau,
+    phi = 1 choked, sqrt(1 - ((r - b) / (1 - b))^2) above b), 1000 Euler steps."""
+
+    def phi(r: float) -> float:
+        return 1.0 if r <= b else math.sqrt(max(0.0, 1.0 - ((r - b) / (1.0 - b)) ** 2))
+
+    pa, src, h = p0 + P_ATM_BAR, full + P_ATM_BAR, dt / 1000
+    for _ in range(1000):
+        if fill:
+            pa = min(src, pa + src * phi(pa / src) * h / tau)
+        elif pa > P_ATM_BAR:
+            pa = max(P_ATM_BAR, pa - pa * phi(P_ATM_BAR / pa) * h / tau)
+    return abs(pa - (p0 + P_ATM_BAR))
+
+
+class PressureModel:
+    """The adaptive logic's cylinder-pressure estimate in floats: the ISO step of a
+    tick at 17 evenly spaced pressures from 0 to the full application, linear in
+    between (firmware/adaptive.py, "Cylinder pressure")."""
+
+    SEGS = 16
+
+    def __init__(self, p: AdaptiveParams, tick_s: float) -> None:
+        self.full = p.cylinder_full_bar_g
+        self.seg = self.full / self.SEGS
+        self.fill: list[list[float]] = []
+        self.vent: list[list[float]] = []
+        for vol in p.cylinder_volume_l:
+            tau = vol / p.valve_conductance_dm3_s_bar
+            pts = [k * self.seg for k in range(self.SEGS + 1)]
+            b = p.valve_critical_ratio
+            self.fill.append([iso_tick_change(x, self.full, tau, tick_s, b, True) for x in pts])
+            self.vent.append([iso_tick_change(x, self.full, tau, tick_s, b, False) for x in pts])
+
+    def step_of(self, table: list[float], p: float) -> float:
+        k = min(self.SEGS, int(max(0.0, p) / self.seg))
+        if k >= self.SEGS:
+            return table[self.SEGS]
+        return table[k] + (table[k + 1] - table[k]) * (p - k * self.seg) / self.seg
 
 
 class FloatAdaptive(FloatCore):
@@ -294,6 +345,7 @@ class FloatAdaptive(FloatCore):
             12, max(0, round(math.log2(max(1.0, p.learn_time_constant_s / tick_s))))
         )
         self.learned_n = max(1, round(p.learned_after_s / tick_s))
+        self.model = PressureModel(p, tick_s)
 
     def reset(self) -> None:  # the factors survive a reset
         super().reset()
@@ -303,15 +355,18 @@ class FloatAdaptive(FloatCore):
         self.accel_f = 0.0  # filtered v_est change per tick, m/s
         self.learn_run = 0
         self.mod = [False] * 3
-        self.timer = [0] * 3
         self.steps = [0] * 3
-        self.debt = [0] * 3
+        self.hold_len = [0] * 3
+        self.p_est = [0.0] * 3  # bar gauge
+        self.p_slip = [0.0] * 3
+        self.filled = [False] * 3
         self.target = [self.p.creep_target_init_pct / 100.0] * 3
         self.prev_mode = [BOGIE_FILL] * 3
         self.near = False  # a comparison lay within EPS of its threshold (tests stop there)
 
     CREEP_EPS = 5e-4  # creep (1 = 100 %): fixed-point creep error is below 2e-4
     DV_EPS = 5e-4  # m/s per tick: fixed-point speed change error is below 2e-4
+    PRESS_EPS = 5e-3  # bar: fixed-point pressure estimate error after 200 ticks, well below
 
     def _near(self, x: float, limit: float, eps: float) -> None:
         if abs(x - limit) < eps:
@@ -331,14 +386,15 @@ class FloatAdaptive(FloatCore):
         self.prev_corr, self.prev_fresh = corr, measured
         ranked = sorted(corr[j] for j in range(6) if measured[j])
         prev_v, prev_ready = self.v_est, self.v_ready
+        a_min = p.a_min_modulating_mps2 if any(self.mod) else p.a_min_mps2
         if ranked:
             v_ref = ranked[-2] if not self.learned and len(ranked) > 1 else ranked[-1]
             self.v_est = (
-                v_ref if not self.v_ready else max(v_ref, max(0.0, self.v_est + p.a_min_mps2 * dt))
+                v_ref if not self.v_ready else max(v_ref, max(0.0, self.v_est + a_min * dt))
             )
             self.v_ready = True
         elif self.v_ready:
-            self.v_est = max(0.0, self.v_est + p.a_min_mps2 * dt)
+            self.v_est = max(0.0, self.v_est + a_min * dt)
         dv_est = self.v_est - prev_v if prev_ready and self.v_ready else 0.0
         self.accel_f += (dv_est - self.accel_f) / 8.0
         ve = self.v_est if self.v_ready else 0.0
@@ -355,6 +411,8 @@ class FloatAdaptive(FloatCore):
         if not self.v_ready:
             out.modes = [BOGIE_FILL] * 3
             self.prev_mode = [BOGIE_FILL] * 3
+            for b in range(3):
+                self._track(b, BOGIE_FILL)
             return out
         learned_margin = self.learned or self.learn_n >= 4
         margin = (p.learned_margin_pct if learned_margin else p.factor_band_pct) / 100.0
@@ -363,7 +421,18 @@ class FloatAdaptive(FloatCore):
             m = self._modulate(b, out.creep, dv, dv_est, lim, ve >= self.cutoff)
             out.modes[b] = m
             self.prev_mode[b] = m
+            self._track(b, m)
         return out
+
+    def _track(self, b: int, mode: int) -> None:
+        """The pressure estimate after a tick of ``mode``."""
+        m = self.model
+        if mode == BOGIE_RELEASE:
+            self.p_est[b] = max(0.0, self.p_est[b] - m.step_of(m.vent[b], self.p_est[b]))
+            self.filled[b] = False
+        elif mode != BOGIE_HOLD:
+            self.p_est[b] = min(m.full, self.p_est[b] + m.step_of(m.fill[b], self.p_est[b]))
+            self.filled[b] = True
 
     def _learn(self, ve: float, measured: list[bool]) -> None:
         p, dt = self.p, self.tick_s
@@ -401,7 +470,7 @@ class FloatAdaptive(FloatCore):
     ) -> int:
         p, dt = self.p, self.tick_s
         if not active:
-            self.mod[b], self.timer[b] = False, 0
+            self.mod[b] = False
             return BOGIE_OFF
         slide_dv, reacc_dv = p.slide_decel_mps2 * dt, p.reaccel_mps2 * dt
         tmin = p.creep_target_min_pct / 100.0
@@ -427,38 +496,43 @@ class FloatAdaptive(FloatCore):
         over = [j for j in wheels if rel[j] <= reacc_dv and (creep[j] > lim or j in sliding)]
         recovering = any(rel[j] > reacc_dv for j in wheels)
         prev = self.prev_mode[b]
+        pe, m = self.p_est[b], self.model
         if exc > 0 or sliding:
             if not over:
                 mode = BOGIE_HOLD
-            elif prev == BOGIE_RELEASE and rel_min > -slide_dv / 2 and exc <= lim:
+            elif prev == BOGIE_RELEASE and exc <= lim:
                 mode = BOGIE_HOLD
             else:
                 mode = BOGIE_RELEASE
             if sliding and exc <= 0 and prev != BOGIE_RELEASE:
                 self.target[b] = max(tmin, min(self.target[b], cmax))
             if mode == BOGIE_RELEASE:
-                if prev not in (BOGIE_RELEASE, BOGIE_HOLD):
-                    self.debt[b] = 0
-                self.debt[b] += 1
-                self.mod[b], self.timer[b], self.steps[b] = True, 0, 0
+                if self.filled[b] or not self.mod[b] or pe < self.p_slip[b]:
+                    self.p_slip[b] = pe
+                self.mod[b], self.steps[b] = True, 0
+                self.hold_len[b] = p.reapply_hold_near_ticks
             return mode
         if not self.mod[b]:
             return BOGIE_FILL
-        self.timer[b] += 1
-        if self.timer[b] > max(1, round(p.modulation_end_s / dt)):
-            self.mod[b], self.steps[b] = False, 0
+        p_end = m.full - m.seg / 2
+        self._near(pe, p_end, self.PRESS_EPS)
+        if pe >= p_end:
+            self.mod[b] = False
             return BOGIE_FILL
         if recovering:
             return BOGIE_HOLD
         if exc > -lim / 4 and rel_min >= -slide_dv / 2:
             rise = p.target_rise_pct_per_s / 100.0 * dt
             self.target[b] = min(p.creep_target_max_pct / 100.0, self.target[b] + rise)
-        hold = p.reapply_hold_near_ticks
-        if self.debt[b] > 1 and exc <= -lim / 2:
-            hold = p.reapply_hold_ticks
+        aim = self.p_slip[b] * (1.0 - p.reapply_gap_pct / 100.0)
+        nxt = pe + m.step_of(m.fill[b], pe)
+        self._near(nxt, aim, self.PRESS_EPS)
+        quick = nxt <= aim
+        hold = p.reapply_hold_ticks if quick else self.hold_len[b]
         if self.steps[b] >= hold:
             self.steps[b] = 0
-            self.debt[b] = max(0, self.debt[b] - 1)
+            if not quick:
+                self.hold_len[b] = max(p.reapply_hold_ticks, self.hold_len[b] // 2)
             return BOGIE_FILL
         self.steps[b] += 1
         return BOGIE_HOLD

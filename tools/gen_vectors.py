@@ -44,7 +44,13 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from firmware import core  # noqa: E402
-from firmware.calibration import DEFAULT_PATH, PAPER_PATH, Calibration, load_calibration  # noqa: E402
+from firmware.calibration import (  # noqa: E402
+    ADAPTIVE_FIELDS,
+    DEFAULT_PATH,
+    PAPER_PATH,
+    Calibration,
+    load_calibration,
+)
 from firmware.state import CoreInputs, CoreOutputs, CoreState  # noqa: E402
 
 VECTOR_DIR = ROOT / "tests" / "vectors"
@@ -501,7 +507,11 @@ def synthetic_adaptive_rows(max_ticks: int | None) -> tuple[Calibration, list[tu
 
 # --- files -----------------------------------------------------------------------------------
 CAL_FIELDS = tuple(f.name for f in dataclasses.fields(Calibration))
-"""Every calibration field, in the dataclass's order (the header lists them all)."""
+"""Every calibration field, in the dataclass's order (an adaptive run's header lists
+them all)."""
+PAPER_FIELDS = tuple(f for f in CAL_FIELDS if f not in ADAPTIVE_FIELDS)
+"""The fields a paper-logic run's header lists: not the [adaptive] ones, which that
+logic never reads (so that the adaptive logic's calibration never touches its files)."""
 
 CONSTANTS = (
     "k_pulse",
@@ -533,6 +543,7 @@ ADAPTIVE_CONSTANTS = (
     "learn_shift",
     "learned_ticks",
     "amin_dt_ad",
+    "amin_dt_mod",
     "target_init",
     "target_min",
     "target_max",
@@ -541,7 +552,12 @@ ADAPTIVE_CONSTANTS = (
     "reacc_dv",
     "reapply_hold",
     "reapply_hold_near",
-    "mod_end_ticks",
+    "reapply_gap",
+    "p_full",
+    "p_seg",
+    "p_end",
+    "fill_step",
+    "vent_step",
 )
 """The adaptive logic's constants, written to the header of the adaptive runs."""
 
@@ -566,9 +582,10 @@ def constants_text(st: CoreState, logic: str = "paper") -> str:
 
 def header(run: Run, cal: Calibration) -> list[str]:
     base = load_calibration(run.calibration_path)
+    fields = CAL_FIELDS if run.logic == "adaptive" else PAPER_FIELDS
     overrides = [
         f"{f}={_value_text(getattr(cal, f))}"
-        for f in CAL_FIELDS
+        for f in fields
         if getattr(cal, f) != getattr(base, f)
     ]
     st = core.init(cal, debug=True)
@@ -593,7 +610,7 @@ def header(run: Run, cal: Calibration) -> list[str]:
         f"# calibration: {cal_path}",
         "# calibration_overrides: " + (" ".join(overrides) if overrides else "none"),
         "# calibration_values: "
-        + " ".join(f"{f}={_value_text(getattr(cal, f))}" for f in CAL_FIELDS),
+        + " ".join(f"{f}={_value_text(getattr(cal, f))}" for f in fields),
         f"# init: core.init(calibration, debug=True); constants: {constants_text(st, run.logic)}",
         "# line: one tick; each field is 2 tokens, decimal then 0x-hex of its C type's width"
         " (int32 in two's complement); a lone '|' token between inputs and outputs;"

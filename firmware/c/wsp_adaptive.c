@@ -24,6 +24,7 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
     uint8_t prev_ready;
     int32_t v_est;
     int32_t dv_est = 0; /* Q16.16 per tick */
+    int32_t amin;       /* Q16.16 per tick, this tick's deceleration bound */
     uint16_t tick = v->tick;
     int j;
     int b;
@@ -67,12 +68,18 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
 
     prev_v = v->v_est;
     prev_ready = v->v_est_ready;
+    amin = c->amin_dt_ad;
+    for (b = 0; b < WSP_N_BOGIES; b++) {
+        if (v->mod_active[b] != 0) {
+            amin = c->amin_dt_mod; /* modulating: the rail is low, so is the deceleration */
+        }
+    }
     if (v_max >= 0) {
-        v_est = wsp_estimate(v_max, prev_v, prev_ready, c->amin_dt_ad);
+        v_est = wsp_estimate(v_max, prev_v, prev_ready, amin);
         v->v_est = v_est;
         v->v_est_ready = 1;
     } else if (prev_ready != 0) {
-        v_est = wsp_extrapolate(prev_v, c->amin_dt_ad);
+        v_est = wsp_extrapolate(prev_v, amin);
         v->v_est = v_est;
         faults |= WSP_NO_VALID_WHEEL;
     } else {
@@ -109,6 +116,7 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
             out->no_cmd[b] = 0;
             out->nc_cmd[b] = 0;
             v->prev_mode[b] = (uint8_t)WSP_BOGIE_FILL;
+            wsp_track_pressure(st, b, WSP_BOGIE_FILL);
         }
     } else {
         uint32_t active = (v_est < c->cutoff) ? 0u : 1u;
@@ -137,6 +145,7 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
             out->no_cmd[b] = (mode >= WSP_BOGIE_HOLD) ? 1u : 0u;
             out->nc_cmd[b] = (mode == WSP_BOGIE_RELEASE) ? 1u : 0u;
             v->prev_mode[b] = (uint8_t)mode;
+            wsp_track_pressure(st, b, mode);
         }
     }
 
@@ -253,10 +262,13 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     uint32_t prev;
     uint32_t mode;
     uint32_t hold;
+    uint32_t quick;
+    int32_t p;
+    int64_t slip;
+    int64_t aim;
     int j;
     if (active == 0u) {
         v->mod_active[b] = 0;
-        v->mod_timer[b] = 0;
         return WSP_BOGIE_OFF;
     }
     for (j = 2 * b; j < 2 * b + 2; j++) {
@@ -290,12 +302,12 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
         }
     }
     prev = v->prev_mode[b];
+    p = v->p_est[b];
     if (exc > 0 || sliding != 0u) {
         if (over == 0u) {
             mode = WSP_BOGIE_HOLD; /* every wheelset over the limit is coming back */
-        } else if (prev == WSP_BOGIE_RELEASE &&
-                   rel_min > -(int64_t)wsp_floor_shr(c->slide_dv, 1) && exc <= lim) {
-            mode = WSP_BOGIE_HOLD; /* the pulse stopped the deceleration: watch it act */
+        } else if (prev == WSP_BOGIE_RELEASE && exc <= lim) {
+            mode = WSP_BOGIE_HOLD; /* a one-tick pulse, then watch it act */
         } else {
             mode = WSP_BOGIE_RELEASE;
         }
@@ -311,27 +323,22 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
             v->target[b] = t;
         }
         if (mode == WSP_BOGIE_RELEASE) {
-            if (prev != WSP_BOGIE_RELEASE && prev != WSP_BOGIE_HOLD) {
-                v->debt[b] = 0; /* a new runaway: count its release ticks afresh */
-            }
-            if (v->debt[b] < WSP_AD_STEP_MAX) {
-                v->debt[b] = (uint8_t)(v->debt[b] + 1u);
+            /* The wheel could not take this pressure: remember the lowest such one since
+             * the last fill (a fill step, or the rail getting worse under a hold). */
+            if (v->filled[b] != 0 || v->mod_active[b] == 0 || p < v->p_slip[b]) {
+                v->p_slip[b] = p;
             }
             v->mod_active[b] = 1;
-            v->mod_timer[b] = 0;
             v->step_count[b] = 0;
+            v->hold_len[b] = c->reapply_hold_near;
         }
         return mode;
     }
     if (v->mod_active[b] == 0) {
         return WSP_BOGIE_FILL;
     }
-    if (v->mod_timer[b] < WSP_AD_RUN_MAX) {
-        v->mod_timer[b] = (uint16_t)(v->mod_timer[b] + 1u);
-    }
-    if (v->mod_timer[b] > c->mod_end_ticks) {
-        v->mod_active[b] = 0;
-        v->step_count[b] = 0;
+    if (p >= c->p_end) {
+        v->mod_active[b] = 0; /* back at the full application: modulation is over */
         return WSP_BOGIE_FILL;
     }
     if (recovering != 0u) {
@@ -346,16 +353,20 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
         }
         v->target[b] = (int32_t)t;
     }
-    /* Back quickly to just below the pressure of the last runaway (one fill step for
-     * each release tick it took, but one), then on slowly. */
-    hold = c->reapply_hold_near;
-    if (v->debt[b] > 1 && exc <= -(int64_t)wsp_floor_shr(lim, 1)) {
-        hold = c->reapply_hold;
-    }
+    /* Quick steps back to just below the pressure of the last runaway, then slow ones,
+     * each spaced less than the one before while none causes a runaway. */
+    slip = v->p_slip[b];
+    aim = slip - slip * c->reapply_gap / WSP_Q16_ONE; /* both >= 0 */
+    quick = ((int64_t)p + wsp_press_step(c->fill_step, b, p, c->p_seg) <= aim) ? 1u : 0u;
+    hold = quick != 0u ? c->reapply_hold : v->hold_len[b];
     if (v->step_count[b] >= hold) {
         v->step_count[b] = 0;
-        if (v->debt[b] > 0) {
-            v->debt[b] = (uint8_t)(v->debt[b] - 1u);
+        if (quick == 0u) {
+            uint32_t h = (uint32_t)v->hold_len[b] >> 1;
+            if (h < c->reapply_hold) {
+                h = c->reapply_hold;
+            }
+            v->hold_len[b] = (uint8_t)h;
         }
         return WSP_BOGIE_FILL;
     }
@@ -363,4 +374,43 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
         v->step_count[b] = (uint8_t)(v->step_count[b] + 1u);
     }
     return WSP_BOGIE_HOLD;
+}
+
+int32_t wsp_press_step(const int32_t *table, int b, int32_t p, int32_t seg)
+{
+    int32_t k;
+    int i;
+    int32_t lo;
+    if (p < 0) {
+        p = 0;
+    }
+    k = p / seg; /* both >= 0 */
+    if (k >= WSP_PRESS_SEGS) {
+        return table[b * WSP_PRESS_POINTS + WSP_PRESS_SEGS];
+    }
+    i = b * WSP_PRESS_POINTS + (int)k;
+    lo = table[i];
+    /* C's / truncates toward zero, as fixed.div_trunc */
+    return (int32_t)(lo + ((int64_t)table[i + 1] - lo) * ((int64_t)p - (int64_t)k * seg) / seg);
+}
+
+void wsp_track_pressure(wsp_core_state_t *st, int b, uint32_t mode)
+{
+    wsp_core_vars_t *v = &st->v;
+    const wsp_core_consts_t *c = &st->c;
+    int64_t p = v->p_est[b];
+    if (mode == WSP_BOGIE_RELEASE) {
+        p -= wsp_press_step(c->vent_step, b, (int32_t)p, c->p_seg);
+        if (p < 0) {
+            p = 0;
+        }
+        v->filled[b] = 0;
+    } else if (mode != WSP_BOGIE_HOLD) {
+        p += wsp_press_step(c->fill_step, b, (int32_t)p, c->p_seg);
+        if (p > c->p_full) {
+            p = c->p_full;
+        }
+        v->filled[b] = 1;
+    }
+    v->p_est[b] = (int32_t)p;
 }

@@ -10,7 +10,7 @@
 
 #include "wsp_core.h"
 
-#define WSP_AD_RUN_MAX 0xFFFFu /* uint16 saturation of learn_run, learn_ticks, mod_timer */
+#define WSP_AD_RUN_MAX 0xFFFFu /* uint16 saturation of learn_run, learn_ticks */
 #define WSP_AD_STEP_MAX 0xFFu  /* uint8 saturation of step_count */
 #define WSP_AD_FAR 0x40000000  /* int32 sentinel above any creep or speed change */
 #define WSP_AD_TRUST_TICKS 4u  /* learning updates after which the band is not added */
@@ -22,8 +22,16 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
 /* Diameter learning on this tick if its conditions hold; FACTOR_OUT_OF_BAND or 0. */
 uint32_t wsp_learn(wsp_core_state_t *st, int32_t v_est, uint32_t n_fresh, uint32_t unusable);
 
-/* Bogie b's state this tick; updates mod_active, mod_timer, step_count, target of b. */
+/* Bogie b's state this tick; updates mod_active, step_count, hold_len, p_slip and
+ * target of b. */
 uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t dv_est,
                       int32_t lim, uint32_t active);
+
+/* Bogie b's per-tick pressure step (Q16 bar, >= 0) at pressure p, interpolated in table
+ * (fill_step or vent_step, spacing seg > 0). */
+int32_t wsp_press_step(const int32_t *table, int b, int32_t p, int32_t seg);
+
+/* Advance bogie b's pressure estimate by one tick of mode. */
+void wsp_track_pressure(wsp_core_state_t *st, int b, uint32_t mode);
 
 #endif /* WSP_ADAPTIVE_H */

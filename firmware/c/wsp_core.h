@@ -40,6 +40,9 @@ extern "C" {
 #define WSP_MAX_BANDS 8 /* firmware.calibration.MAX_BANDS */
 #define WSP_MODE_PAPER 0u    /* consts.mode: the paper's logic (firmware/core.py) */
 #define WSP_MODE_ADAPTIVE 1u /* consts.mode: firmware/adaptive.py */
+#define WSP_PRESS_SEGS 16    /* fixed.PRESS_SEGS: segments of the pressure-step tables */
+#define WSP_PRESS_POINTS 17  /* state.PRESS_POINTS: tabulated pressures per bogie */
+#define WSP_PRESS_TABLE 51   /* state.PRESS_TABLE: 3 bogies x 17 points */
 
 /* One tick's encoder readings as the adapter latched them (CoreInputs). */
 typedef struct wsp_core_inputs {
@@ -95,11 +98,13 @@ typedef struct wsp_core_vars {
     uint16_t learn_ticks;
     int32_t accel_f; /* Q16.16 m/s per tick x 8, filtered */
     uint8_t mod_active[WSP_N_BOGIES];
-    uint16_t mod_timer[WSP_N_BOGIES];
     uint8_t step_count[WSP_N_BOGIES];
     int32_t target[WSP_N_BOGIES]; /* Q16 creep target */
     uint8_t prev_mode[WSP_N_BOGIES];
-    uint8_t debt[WSP_N_BOGIES]; /* release ticks of the last runaway not re-applied */
+    int32_t p_est[WSP_N_BOGIES];  /* Q16 bar gauge, estimated cylinder pressure */
+    int32_t p_slip[WSP_N_BOGIES]; /* Q16 bar gauge, p_est at the last runaway */
+    uint8_t hold_len[WSP_N_BOGIES];
+    uint8_t filled[WSP_N_BOGIES];
 } wsp_core_vars_t;
 
 /* The constants wsp_core_init copies (CoreState's own fields); step only reads them.
@@ -132,6 +137,7 @@ typedef struct wsp_core_consts {
     uint8_t learn_shift;
     uint16_t learned_ticks;
     int32_t amin_dt_ad;
+    int32_t amin_dt_mod;
     int32_t target_init;
     int32_t target_min;
     int32_t target_max;
@@ -140,7 +146,12 @@ typedef struct wsp_core_consts {
     int32_t reacc_dv;
     uint8_t reapply_hold;
     uint8_t reapply_hold_near;
-    uint16_t mod_end_ticks;
+    int32_t reapply_gap; /* Q16 fraction of p_slip */
+    int32_t p_full;      /* Q16 bar gauge */
+    int32_t p_seg;       /* Q16 bar, > 0 */
+    int32_t p_end;       /* Q16 bar gauge */
+    int32_t fill_step[WSP_PRESS_TABLE]; /* Q16 bar per fill tick at k * p_seg */
+    int32_t vent_step[WSP_PRESS_TABLE]; /* Q16 bar per release tick at k * p_seg */
 } wsp_core_consts_t;
 
 /* The controller instance (CoreState): constants `c`, changing state `v`. */

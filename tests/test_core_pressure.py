@@ -1,0 +1,178 @@
+"""The adaptive logic's cylinder-pressure estimate and its stepped re-application
+(firmware/adaptive.py, "Cylinder pressure" and "Modulation").
+
+Expected table entries are worked out by hand from the ISO 6358 law the module states
+(dp_abs/dt = p_up phi / tau, tau = V / C): while the valve is choked the rate is
+constant (fill) or proportional to the absolute pressure (release), which integrates in
+closed form.  Expected modes come from the re-application rule, stepped by hand.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from firmware.adaptive import modulate, press_step, track_pressure
+from firmware.calibration import DEFAULT_PATH, load_calibration
+from firmware.core import init
+from firmware.fixed import PRESS_SEGS, Q16_ONE
+from firmware.slide_logic import BOGIE_FILL, BOGIE_HOLD, BOGIE_RELEASE
+from firmware.state import PRESS_POINTS, CoreState
+
+P_ATM = 1.01325  # bar absolute
+BAR = float(Q16_ONE)
+
+
+def core(**changes: object) -> CoreState:
+    cal = dataclasses.replace(load_calibration(DEFAULT_PATH), **changes)  # type: ignore[arg-type]
+    return init(cal)
+
+
+def test_fill_step_from_empty_is_the_choked_rate_over_one_tick() -> None:
+    st = core()
+    cal = load_calibration(DEFAULT_PATH)
+    src = cal.cylinder_full_bar_g + P_ATM
+    for b in range(3):
+        tau = cal.cylinder_volume_l[b] / cal.valve_conductance_dm3_s_bar
+        # Choked for the whole tick: the cylinder stays below b * src (checked here).
+        rise = src / tau * cal.tick_period_s
+        assert P_ATM + rise <= cal.valve_critical_ratio * src
+        assert abs(st.fill_step[b * PRESS_POINTS] / BAR - rise) <= 1.0 / BAR
+
+
+def test_vent_step_from_full_is_the_choked_exponential_over_one_tick() -> None:
+    st = core()
+    cal = load_calibration(DEFAULT_PATH)
+    p0 = cal.cylinder_full_bar_g + P_ATM
+    for b in range(3):
+        tau = cal.cylinder_volume_l[b] / cal.valve_conductance_dm3_s_bar
+        p1 = p0 * math.exp(-cal.tick_period_s / tau)
+        assert P_ATM / p1 <= cal.valve_critical_ratio  # choked all the tick
+        got = st.vent_step[b * PRESS_POINTS + PRESS_SEGS] / BAR
+        assert abs(got - (p0 - p1)) < 1e-3, (b, got, p0 - p1)
+
+
+def test_the_table_ends_nothing_to_fill_at_full_and_nothing_to_vent_at_zero() -> None:
+    st = core()
+    # The last point, PRESS_SEGS * p_seg, lies a few LSB under the full application
+    # (p_seg is truncated): almost nothing left to fill there.
+    assert 0 <= st.p_full - PRESS_SEGS * st.p_seg < PRESS_SEGS
+    for b in range(3):
+        assert 0 <= st.fill_step[b * PRESS_POINTS + PRESS_SEGS] < round(1e-3 * BAR)
+        assert st.vent_step[b * PRESS_POINTS] == 0
+    assert st.p_full == round(3.6 * BAR)
+    assert st.p_seg == st.p_full // PRESS_SEGS
+    assert st.p_end == st.p_full - st.p_seg // 2
+
+
+def test_press_step_interpolates_linearly_and_truncates() -> None:
+    table = [0] * (3 * PRESS_POINTS)
+    table[PRESS_POINTS + 2] = 1000
+    table[PRESS_POINTS + 3] = 2001
+    seg = 300
+    assert press_step(table, 1, 2 * seg, seg) == 1000
+    assert press_step(table, 1, 2 * seg + 150, seg) == 1000 + 1001 * 150 // 300  # 1500
+    assert press_step(table, 1, 2 * seg + 299, seg) == 1000 + 1001 * 299 // 300  # 1997
+    # Falling between entries: truncation toward zero, as C's division.
+    table[PRESS_POINTS + 4] = 0
+    assert press_step(table, 1, 3 * seg + 100, seg) == 2001 - (2001 * 100) // 300  # 1334
+    # Beyond the table: its last entry; below zero: its first.
+    table[2 * PRESS_POINTS - 1] = 7
+    assert press_step(table, 1, 100 * seg, seg) == 7
+    assert press_step(table, 1, -5, seg) == table[PRESS_POINTS]
+
+
+def test_track_pressure_fills_vents_holds_and_clamps() -> None:
+    st = core()
+    b = 2
+    track_pressure(st, b, BOGIE_FILL)
+    assert st.p_est[b] == st.fill_step[b * PRESS_POINTS] and st.filled[b] == 1
+    before = st.p_est[b]
+    track_pressure(st, b, BOGIE_HOLD)
+    assert st.p_est[b] == before and st.filled[b] == 1
+    st.p_est[b] = st.p_full
+    track_pressure(st, b, BOGIE_FILL)
+    assert st.p_est[b] == st.p_full
+    track_pressure(st, b, BOGIE_RELEASE)
+    assert st.p_est[b] == st.p_full - st.vent_step[b * PRESS_POINTS + PRESS_SEGS]
+    assert st.filled[b] == 0
+    # Half a segment up: half the first segment's vent step (interpolated from 0).
+    half = st.p_seg // 2
+    st.p_est[b] = half
+    track_pressure(st, b, BOGIE_RELEASE)
+    v1 = st.vent_step[b * PRESS_POINTS + 1]
+    assert st.p_est[b] == half - v1 * half // st.p_seg
+    st.p_est[b] = 0
+    track_pressure(st, b, BOGIE_RELEASE)
+    assert st.p_est[b] == 0
+
+
+def _reapply(st: CoreState, b: int, ticks: int) -> list[int]:
+    """Modes of bogie b over `ticks` quiet ticks (no creep, no speed change)."""
+    creep = [0] * 6
+    for j in (2 * b, 2 * b + 1):
+        st.ready[j] = 1
+        st.fresh[j] = 0
+    modes = []
+    for _ in range(ticks):
+        mode = modulate(st, b, creep, 0, st.target[b] + st.learned_margin, 1)
+        st.prev_mode[b] = mode
+        track_pressure(st, b, mode)
+        modes.append(mode)
+    return modes
+
+
+def test_reapplication_is_quick_to_just_below_the_runaway_then_slow_and_speeding_up() -> None:
+    st = core(reapply_hold_ticks=2, reapply_hold_near_ticks=8, reapply_gap_pct=10.0)
+    b = 0
+    slip = round(2.0 * BAR)
+    st.mod_active[b] = 1
+    st.p_slip[b] = slip
+    st.p_est[b] = round(1.0 * BAR)
+    st.hold_len[b] = 8
+    st.step_count[b] = 0
+    st.prev_mode[b] = BOGIE_RELEASE
+    aim = slip - slip * st.reapply_gap // Q16_ONE  # 0.9 x 2.0 bar
+    modes = _reapply(st, b, 60)
+    fills = [k for k, m in enumerate(modes) if m == BOGIE_FILL]
+    assert all(m in (BOGIE_FILL, BOGIE_HOLD) for m in modes)
+    # Quick steps: two holds, one fill, while a step stays at or below the aim.
+    p = round(1.0 * BAR)
+    k = 2
+    expect = []
+    while p + press_step(st.fill_step, b, p, st.p_seg) <= aim:
+        expect.append(k)
+        p += press_step(st.fill_step, b, p, st.p_seg)
+        k += 3
+    assert len(expect) >= 2  # 1.0 -> 1.8 bar takes several 0.25 bar steps
+    # Then the slow steps after 8 holds, then 4, then 2 (halving down to reapply_hold).
+    k = expect[-1]
+    for holds in (8, 4, 2, 2):
+        k += holds + 1
+        expect.append(k)
+    assert fills[: len(expect)] == expect, (fills, expect)
+
+
+def test_modulation_ends_when_the_estimate_is_back_at_the_full_application() -> None:
+    st = core(reapply_hold_ticks=0, reapply_hold_near_ticks=0)
+    b = 1
+    st.mod_active[b] = 1
+    st.p_slip[b] = st.p_full
+    st.p_est[b] = st.p_end - 1
+    modes = _reapply(st, b, 3)
+    assert modes[0] == BOGIE_FILL and st.p_est[b] >= st.p_end
+    assert st.mod_active[b] == 0 and modes[1:] == [BOGIE_FILL, BOGIE_FILL]
+
+
+def test_a_runaway_records_the_pressure_it_ran_away_at() -> None:
+    st = core()
+    b = 0
+    st.p_est[b] = round(2.5 * BAR)
+    st.filled[b] = 1
+    creep = [0] * 6
+    creep[0] = st.target[b] + st.learned_margin + 100  # over the limit
+    st.ready[0] = st.ready[1] = 1
+    mode = modulate(st, b, creep, 0, st.target[b] + st.learned_margin, 1)
+    assert mode == BOGIE_RELEASE
+    assert st.p_slip[b] == round(2.5 * BAR) and st.mod_active[b] == 1
+    assert st.hold_len[b] == st.reapply_hold_near and st.step_count[b] == 0
