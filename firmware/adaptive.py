@@ -3,7 +3,7 @@
 One tick of it, ``step_adaptive``, called by ``firmware.core.step``.  It shares the
 paper's wheel speeds (firmware.wheel_speed), plausibility checks and safety timer
 (firmware.safety), v_est rule (firmware.estimator) and creep (eq 14), and differs in
-four things:
+what follows:
 
 Diameter factors.  Each wheelset's speed is multiplied by its learned factor
 (``CoreVars.wheel_factor``, Q8.24, true radius over calibrated radius) before anything
@@ -28,22 +28,39 @@ releases a bogie or makes a wheelset faulty; slides are then caught by decelerat
 Speed reference.  v_max of eq (15) is the fastest corrected wheelset once the factors
 are learned, the second fastest before (one wheel worn small cannot raise v_est).  The
 deceleration bound is ``amin_dt_ad`` (``[adaptive] a_min_mps2``), nearer to what the
-wagon can do on low adhesion than the paper's -1.5 m/s^2, so that wheelsets creeping
-together do not drag v_est down with them.
+wagon can do than the paper's -1.5 m/s^2, and ``amin_dt_mod``
+(``a_min_modulating_mps2``) while any bogie modulates: the rail then takes less than
+the brake asks, so the wagon decelerates less, and wheelsets creeping together must
+not drag v_est down with them.
+
+Cylinder pressure.  The board has no pressure sensor, so the core keeps an estimate per
+bogie, ``p_est`` (Q16 bar gauge), from its own commands and the calibration: a FILL or
+OFF tick moves it toward the full application (``cylinder_full_bar_g``, the
+distributor's limit), a RELEASE tick toward 0, a HOLD tick leaves it, each by the step
+that the ISO 6358 law gives for the bogie's cylinder volume behind the WSP valves
+(``fill_step`` / ``vent_step``, tabulated by ``core.init`` at PRESS_SEGS + 1 pressures
+and interpolated).  It knows neither the brake demand nor the load: while the driver
+does not brake, or with the weighing valve limiting an empty wagon, it reads higher
+than the cylinder.  It is used only relative to itself (back to a pressure it read at
+a runaway), and a full estimate ends modulation.
 
 Modulation per bogie, from creep and from each wheelset's speed change against v_est's
 (``rel`` = wheel dv - v_est dv, per tick):
 - RELEASE (NO=1, NC=1) when a wheelset's creep exceeds the bogie's limit
   (target + margin) or it decelerates ``slide_dv`` faster than v_est (a wheel running
-  away, even below the limit);
+  away, even below the limit); the first such tick after a fill records ``p_slip``,
+  the pressure estimate the wheel could not take;
 - but HOLD (NO=1, NC=0) instead when a wheelset re-accelerates faster than
-  ``reacc_dv`` (it is recovering: venting more wastes air), or right after a release
-  tick that stopped the deceleration (release comes in one-tick pulses);
-- below the limit while modulating: re-application in steps, one FILL tick then
-  ``reapply_hold`` HOLD ticks for as many steps as the last runaway took release ticks
-  (less one: ``debt``, back to just below the pressure at which the wheel ran away),
-  then ``reapply_hold_near`` HOLD ticks per step (the adhesion rises as the wagon
-  slows); ``mod_end_ticks`` without a release end modulation (plain FILL);
+  ``reacc_dv`` (it is recovering: venting more wastes air), or on the tick after a
+  release unless the creep is above twice the limit (release comes in one-tick
+  pulses, each watched before the next);
+- below the limit while modulating, re-application in steps of one FILL tick: every
+  ``reapply_hold`` + 1 ticks while the next step keeps ``p_est`` at or below
+  ``p_slip`` less ``reapply_gap`` of it (back quickly to just below the runaway),
+  then slow steps, the first ``reapply_hold_near`` HOLD ticks after the runaway and
+  each later one after half as many (down to ``reapply_hold``): the adhesion rises as
+  the wagon slows, or the rail has come back; the modulation ends (plain FILL) when
+  ``p_est`` is back within half a table step of the full application;
 - not modulating: FILL.  On dry rail without a slide nothing here ever fires.
 The creep target starts at ``target_init`` and finds the adhesion peak itself: under
 the stepped re-application the brake force only grows, so a wheelset that runs away
@@ -54,8 +71,9 @@ just under the creep at which the wheels start to run away: the peak.
 
 What it cannot do: it learns nothing while the wagon accelerates or brakes, so a brake
 right after power-up runs on the loaded (or unit) factors with the band allowed for;
-a radius beyond the band is clamped, not corrected; and it cannot see a common radius
-error of all six wheelsets (a v_est scale error: bands and cut-off shift by it).
+a radius beyond the band is clamped, not corrected; it cannot see a common radius
+error of all six wheelsets (a v_est scale error: bands and cut-off shift by it); and
+its pressure estimate is a model of the valves, not a measurement (above).
 """
 
 from __future__ import annotations
@@ -231,7 +249,14 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
         while b < N_BOGIES:
             a = 2 * b
             lim = st.target[b] + margin  # int32 Q16
-            found = check_recovery(st, b, creep[a], creep[a + 1], lim, active)
+            found = check_recovery(
+                st,
+                b,
+                recovery_creep(st, a, creep[a], dv_est, lim),
+                recovery_creep(st, a + 1, creep[a + 1], dv_est, lim),
+                lim,
+                active,
+            )
             faults |= found
             unusable |= (found & WHEEL_FAULTY_MASK) >> WHEEL_FAULTY_SHIFT
             mode = modulate(st, b, creep, dv_est, lim, active)
@@ -389,9 +414,8 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
                 t = st.target_min
             st.target[b] = t
         if mode == BOGIE_RELEASE:
-            # The wheel could not take this pressure: remember the lowest such one since
-            # the last fill (a fill step, or the rail getting worse under a hold).
-            if st.filled[b] != 0 or st.mod_active[b] == 0 or p < st.p_slip[b]:
+            # The first release since a fill: the wheel could not take this pressure.
+            if st.filled[b] != 0 or st.mod_active[b] == 0:
                 st.p_slip[b] = p
             st.mod_active[b] = 1
             st.step_count[b] = 0
@@ -427,6 +451,17 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     if st.step_count[b] < STEP_MAX:
         st.step_count[b] += 1
     return BOGIE_HOLD
+
+
+def recovery_creep(st: CoreState, j: int, c: int, dv_est: int, lim: int) -> int:
+    """Wheelset j's creep ``c`` as the no-recovery check (firmware.safety) sees it: at
+    most ``lim`` while the wheel re-accelerates faster than ``reacc_dv`` (it is
+    recovering; the adaptive logic holds then instead of venting, so its creep stays
+    above the limit longer than under release).  An encoder reading slow follows v_est
+    and never re-accelerates against it, so it is still caught."""
+    if c > lim and st.fresh[j] != 0 and st.wheel_dv[j] - dv_est > st.reacc_dv:
+        return lim
+    return c
 
 
 def press_step(table: list[int], b: int, p: int, seg: int) -> int:

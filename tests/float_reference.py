@@ -507,7 +507,7 @@ class FloatAdaptive(FloatCore):
             if sliding and exc <= 0 and prev != BOGIE_RELEASE:
                 self.target[b] = max(tmin, min(self.target[b], cmax))
             if mode == BOGIE_RELEASE:
-                if self.filled[b] or not self.mod[b] or pe < self.p_slip[b]:
+                if self.filled[b] or not self.mod[b]:
                     self.p_slip[b] = pe
                 self.mod[b], self.steps[b] = True, 0
                 self.hold_len[b] = p.reapply_hold_near_ticks

@@ -76,7 +76,12 @@ def cases(draw: hs.DrawFn) -> Case:
         reaccel_mps2=draw(hs.sampled_from([0.1, 1.0])),
         reapply_hold_ticks=draw(hs.sampled_from([0, 2, 20])),
         reapply_hold_near_ticks=draw(hs.sampled_from([0, 12, 40])),
-        modulation_end_s=draw(hs.sampled_from([0.1, 3.0])),
+        reapply_gap_pct=draw(hs.sampled_from([0.0, 10.0, 50.0])),
+        a_min_modulating_mps2=draw(hs.floats(-10.0, -0.01)),
+        cylinder_full_bar_g=draw(hs.sampled_from([0.5, 3.6, 10.0])),
+        cylinder_volume_l=tuple(draw(hs.sampled_from([1.0, 13.0, 100.0])) for _ in range(3)),
+        valve_conductance_dm3_s_bar=draw(hs.sampled_from([0.5, 10.0, 100.0])),
+        valve_critical_ratio=draw(hs.sampled_from([0.05, 0.3, 0.9])),
     )
     one = 1 << 24
     factors = draw(

@@ -127,8 +127,9 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
         for (b = 0; b < WSP_N_BOGIES; b++) {
             int a = 2 * b;
             int32_t lim = wsp_sat32((int64_t)v->target[b] + margin);
-            uint32_t found =
-                wsp_check_recovery(st, b, out->creep[a], out->creep[a + 1], lim, active);
+            uint32_t found = wsp_check_recovery(
+                st, b, wsp_recovery_creep(st, a, out->creep[a], dv_est, lim),
+                wsp_recovery_creep(st, a + 1, out->creep[a + 1], dv_est, lim), lim, active);
             uint32_t mode;
             uint32_t bad;
             faults |= found;
@@ -323,9 +324,8 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
             v->target[b] = t;
         }
         if (mode == WSP_BOGIE_RELEASE) {
-            /* The wheel could not take this pressure: remember the lowest such one since
-             * the last fill (a fill step, or the rail getting worse under a hold). */
-            if (v->filled[b] != 0 || v->mod_active[b] == 0 || p < v->p_slip[b]) {
+            /* The first release since a fill: the wheel could not take this pressure. */
+            if (v->filled[b] != 0 || v->mod_active[b] == 0) {
                 v->p_slip[b] = p;
             }
             v->mod_active[b] = 1;
@@ -374,6 +374,16 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
         v->step_count[b] = (uint8_t)(v->step_count[b] + 1u);
     }
     return WSP_BOGIE_HOLD;
+}
+
+int32_t wsp_recovery_creep(const wsp_core_state_t *st, int j, int32_t c, int32_t dv_est,
+                           int32_t lim)
+{
+    if (c > lim && st->v.fresh[j] != 0 &&
+        (int64_t)st->v.wheel_dv[j] - dv_est > st->c.reacc_dv) {
+        return lim;
+    }
+    return c;
 }
 
 int32_t wsp_press_step(const int32_t *table, int b, int32_t p, int32_t seg)

@@ -27,6 +27,11 @@ uint32_t wsp_learn(wsp_core_state_t *st, int32_t v_est, uint32_t n_fresh, uint32
 uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t dv_est,
                       int32_t lim, uint32_t active);
 
+/* Wheelset j's creep c as the no-recovery check sees it: at most lim while the wheel
+ * re-accelerates faster than reacc_dv (adaptive.recovery_creep). */
+int32_t wsp_recovery_creep(const wsp_core_state_t *st, int j, int32_t c, int32_t dv_est,
+                           int32_t lim);
+
 /* Bogie b's per-tick pressure step (Q16 bar, >= 0) at pressure p, interpolated in table
  * (fill_step or vent_step, spacing seg > 0). */
 int32_t wsp_press_step(const int32_t *table, int b, int32_t p, int32_t seg);
