@@ -584,9 +584,7 @@ def header(run: Run, cal: Calibration) -> list[str]:
     base = load_calibration(run.calibration_path)
     fields = CAL_FIELDS if run.logic == "adaptive" else PAPER_FIELDS
     overrides = [
-        f"{f}={_value_text(getattr(cal, f))}"
-        for f in fields
-        if getattr(cal, f) != getattr(base, f)
+        f"{f}={_value_text(getattr(cal, f))}" for f in fields if getattr(cal, f) != getattr(base, f)
     ]
     st = core.init(cal, debug=True)
     if run.kind == "closed_loop":
@@ -609,8 +607,7 @@ def header(run: Run, cal: Calibration) -> list[str]:
         f"# regenerate: {REGENERATE}",
         f"# calibration: {cal_path}",
         "# calibration_overrides: " + (" ".join(overrides) if overrides else "none"),
-        "# calibration_values: "
-        + " ".join(f"{f}={_value_text(getattr(cal, f))}" for f in fields),
+        "# calibration_values: " + " ".join(f"{f}={_value_text(getattr(cal, f))}" for f in fields),
         f"# init: core.init(calibration, debug=True); constants: {constants_text(st, run.logic)}",
         "# line: one tick; each field is 2 tokens, decimal then 0x-hex of its C type's width"
         " (int32 in two's complement); a lone '|' token between inputs and outputs;"
