@@ -315,3 +315,34 @@ def test_closed_loop_brake_at_power_up_with_worn_wheels_is_no_fault() -> None:
 def test_closed_loop_dry_rail_without_a_slide_leaves_the_valves_alone() -> None:
     sc, res, st, _ = _closed_loop(2.0, "dry", 1.0)
     assert not res.series.no_cmd.any() and not res.series.nc_cmd.any()
+
+
+def test_closed_loop_degraded_rail_beats_the_papers_logic_on_distance_and_air() -> None:
+    """The matrix's central case (100 km/h, loaded, degraded rail, emergency brake):
+    holding and stepped re-application stop no longer than the paper's release-only
+    logic, draw less air from the auxiliary reservoirs, and lock no wheel."""
+    from hil.matrix.build import build_case
+    from hil.matrix.cases import Case
+    from hil.metrics import compute_metrics
+    from hil.offline import make_controller, run
+
+    case = Case(
+        speed_kmh="100",
+        load="loaded",
+        adhesion="degraded",
+        radius_spread_pct="0",
+        radius_draw="0",
+        brake="emergency:P",
+        brake_start_s="1",
+        valve_latency_s="0.01",
+    )
+    sc, params = build_case(case, "test")
+    got = {}
+    for name in ("paper", "adaptive"):
+        res = run(params, sc, make_controller(name, sc))
+        got[name] = compute_metrics(res.series, res.series.stopping_distance_m)
+    ad, pa = got["adaptive"], got["paper"]
+    assert ad["locked_time_s"] == 0.0
+    assert ad["stopping_distance_m"] <= pa["stopping_distance_m"]
+    assert ad["air_consumed_nl"] < pa["air_consumed_nl"]
+    assert ad["min_aux_reservoir_bar"] > pa["min_aux_reservoir_bar"]
