@@ -3,7 +3,7 @@
 One tick of it, ``step_adaptive``, called by ``firmware.core.step``.  It shares the
 paper's wheel speeds (firmware.wheel_speed), plausibility checks and safety timer
 (firmware.safety), v_est rule (firmware.estimator) and creep (eq 14), and differs in
-four things:
+what follows:
 
 Diameter factors.  Each wheelset's speed is multiplied by its learned factor
 (``CoreVars.wheel_factor``, Q8.24, true radius over calibrated radius) before anything
@@ -28,22 +28,39 @@ releases a bogie or makes a wheelset faulty; slides are then caught by decelerat
 Speed reference.  v_max of eq (15) is the fastest corrected wheelset once the factors
 are learned, the second fastest before (one wheel worn small cannot raise v_est).  The
 deceleration bound is ``amin_dt_ad`` (``[adaptive] a_min_mps2``), nearer to what the
-wagon can do on low adhesion than the paper's -1.5 m/s^2, so that wheelsets creeping
-together do not drag v_est down with them.
+wagon can do than the paper's -1.5 m/s^2, and ``amin_dt_mod``
+(``a_min_modulating_mps2``) while any bogie modulates: the rail then takes less than
+the brake asks, so the wagon decelerates less, and wheelsets creeping together must
+not drag v_est down with them.
+
+Cylinder pressure.  The board has no pressure sensor, so the core keeps an estimate per
+bogie, ``p_est`` (Q16 bar gauge), from its own commands and the calibration: a FILL or
+OFF tick moves it toward the full application (``cylinder_full_bar_g``, the
+distributor's limit), a RELEASE tick toward 0, a HOLD tick leaves it, each by the step
+that the ISO 6358 law gives for the bogie's cylinder volume behind the WSP valves
+(``fill_step`` / ``vent_step``, tabulated by ``core.init`` at PRESS_SEGS + 1 pressures
+and interpolated).  It knows neither the brake demand nor the load: while the driver
+does not brake, or with the weighing valve limiting an empty wagon, it reads higher
+than the cylinder.  It is used only relative to itself (back to a pressure it read at
+a runaway), and a full estimate ends modulation.
 
 Modulation per bogie, from creep and from each wheelset's speed change against v_est's
 (``rel`` = wheel dv - v_est dv, per tick):
 - RELEASE (NO=1, NC=1) when a wheelset's creep exceeds the bogie's limit
   (target + margin) or it decelerates ``slide_dv`` faster than v_est (a wheel running
-  away, even below the limit);
+  away, even below the limit); the first such tick after a fill records ``p_slip``,
+  the pressure estimate the wheel could not take;
 - but HOLD (NO=1, NC=0) instead when a wheelset re-accelerates faster than
-  ``reacc_dv`` (it is recovering: venting more wastes air), or right after a release
-  tick that stopped the deceleration (release comes in one-tick pulses);
-- below the limit while modulating: re-application in steps, one FILL tick then
-  ``reapply_hold`` HOLD ticks for as many steps as the last runaway took release ticks
-  (less one: ``debt``, back to just below the pressure at which the wheel ran away),
-  then ``reapply_hold_near`` HOLD ticks per step (the adhesion rises as the wagon
-  slows); ``mod_end_ticks`` without a release end modulation (plain FILL);
+  ``reacc_dv`` (it is recovering: venting more wastes air), or on the tick after a
+  release unless the creep is above twice the limit (release comes in one-tick
+  pulses, each watched before the next);
+- below the limit while modulating, re-application in steps of one FILL tick: every
+  ``reapply_hold`` + 1 ticks while the next step keeps ``p_est`` at or below
+  ``p_slip`` less ``reapply_gap`` of it (back quickly to just below the runaway),
+  then slow steps, the first ``reapply_hold_near`` HOLD ticks after the runaway and
+  each later one after half as many (down to ``reapply_hold``): the adhesion rises as
+  the wagon slows, or the rail has come back; the modulation ends (plain FILL) when
+  ``p_est`` is back within half a table step of the full application;
 - not modulating: FILL.  On dry rail without a slide nothing here ever fires.
 The creep target starts at ``target_init`` and finds the adhesion peak itself: under
 the stepped re-application the brake force only grows, so a wheelset that runs away
@@ -54,8 +71,9 @@ just under the creep at which the wheels start to run away: the peak.
 
 What it cannot do: it learns nothing while the wagon accelerates or brakes, so a brake
 right after power-up runs on the loaded (or unit) factors with the band allowed for;
-a radius beyond the band is clamped, not corrected; and it cannot see a common radius
-error of all six wheelsets (a v_est scale error: bands and cut-off shift by it).
+a radius beyond the band is clamped, not corrected; it cannot see a common radius
+error of all six wheelsets (a v_est scale error: bands and cut-off shift by it); and
+its pressure estimate is a model of the valves, not a measurement (above).
 """
 
 from __future__ import annotations
@@ -74,6 +92,8 @@ from firmware.faults import (
 from firmware.fixed import (
     ACCEL_FILTER_SHIFT,
     I32_MAX,
+    PRESS_SEGS,
+    Q16_ONE,
     U16_MASK,
     WHEEL_FACTOR_ONE,
     div_trunc,
@@ -88,11 +108,18 @@ from firmware.safety import (
     standstill_reset,
 )
 from firmware.slide_logic import BOGIE_FILL, BOGIE_HOLD, BOGIE_OFF, BOGIE_RELEASE, creep_q16
-from firmware.state import N_BOGIES, N_WHEELSETS, CoreInputs, CoreOutputs, CoreState
+from firmware.state import (
+    N_BOGIES,
+    N_WHEELSETS,
+    PRESS_POINTS,
+    CoreInputs,
+    CoreOutputs,
+    CoreState,
+)
 from firmware.tick_end import finish
 from firmware.wheel_speed import update_wheel
 
-RUN_MAX = 0xFFFF  # uint16 saturation of learn_run, learn_ticks, mod_timer
+RUN_MAX = 0xFFFF  # uint16 saturation of learn_run, learn_ticks
 STEP_MAX = 0xFF  # uint8 saturation of step_count
 FAR = 1 << 30  # int32 sentinel above any creep or speed change used here
 TRUST_TICKS = 4  # learning updates after which the band is no longer added to the limits
@@ -156,12 +183,18 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
 
     prev_v = st.v_est  # int32 Q16.16
     prev_ready = st.v_est_ready
+    amin = st.amin_dt_ad  # int32 Q16.16 per tick
+    b = 0
+    while b < N_BOGIES:
+        if st.mod_active[b] != 0:
+            amin = st.amin_dt_mod  # modulating: the rail is low, so is the deceleration
+        b += 1
     if v_max >= 0:
-        v_est = estimate(v_max, prev_v, prev_ready, st.amin_dt_ad)
+        v_est = estimate(v_max, prev_v, prev_ready, amin)
         st.v_est = v_est
         st.v_est_ready = 1
     elif prev_ready != 0:
-        v_est = extrapolate(prev_v, st.amin_dt_ad)
+        v_est = extrapolate(prev_v, amin)
         st.v_est = v_est
         faults |= NO_VALID_WHEEL
     else:
@@ -205,6 +238,7 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
             no_cmd[b] = 0
             nc_cmd[b] = 0
             st.prev_mode[b] = BOGIE_FILL
+            track_pressure(st, b, BOGIE_FILL)
             b += 1
     else:
         active = 0 if v_est < st.cutoff else 1
@@ -215,7 +249,14 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
         while b < N_BOGIES:
             a = 2 * b
             lim = st.target[b] + margin  # int32 Q16
-            found = check_recovery(st, b, creep[a], creep[a + 1], lim, active)
+            found = check_recovery(
+                st,
+                b,
+                recovery_creep(st, a, creep[a], dv_est, lim),
+                recovery_creep(st, a + 1, creep[a + 1], dv_est, lim),
+                lim,
+                active,
+            )
             faults |= found
             unusable |= (found & WHEEL_FAULTY_MASK) >> WHEEL_FAULTY_SHIFT
             mode = modulate(st, b, creep, dv_est, lim, active)
@@ -228,9 +269,10 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
             no_cmd[b] = 1 if mode >= BOGIE_HOLD else 0
             nc_cmd[b] = 1 if mode == BOGIE_RELEASE else 0
             st.prev_mode[b] = mode
+            track_pressure(st, b, mode)
             b += 1
 
-    finish(st, out, faults, v_est, viol_before, st.amin_dt_ad)
+    finish(st, out, faults, v_est, viol_before, amin)
 
 
 def learn(st: CoreState, v_est: int, n_fresh: int, unusable: int) -> int:
@@ -319,10 +361,10 @@ def learn(st: CoreState, v_est: int, n_fresh: int, unusable: int) -> int:
 def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, active: int) -> int:
     """Bogie b's state this tick (module doc).  ``creep``: this tick's creep per
     wheelset (Q16); ``dv_est``: v_est's change (Q16.16 per tick); ``lim``: the bogie's
-    creep limit (Q16).  Updates mod_active, mod_timer, step_count and target of b."""
+    creep limit (Q16).  Updates mod_active, step_count, hold_len, p_slip and target of
+    b; p_est is what the previous ticks' commands left in the cylinder."""
     if active == 0:
         st.mod_active[b] = 0
-        st.mod_timer[b] = 0
         return BOGIE_OFF
     ready = st.ready
     fresh = st.fresh
@@ -355,11 +397,12 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
                 over += 1
         j += 1
     prev = st.prev_mode[b]
+    p = st.p_est[b]  # int32 Q16 bar
     if exc > 0 or sliding != 0:
         if over == 0:
             mode = BOGIE_HOLD  # every wheelset over the limit is coming back
-        elif prev == BOGIE_RELEASE and rel_min > -(st.slide_dv >> 1) and exc <= lim:
-            mode = BOGIE_HOLD  # the pulse stopped the deceleration: watch it act
+        elif prev == BOGIE_RELEASE and exc <= lim:
+            mode = BOGIE_HOLD  # a one-tick pulse, then watch it act
         else:
             mode = BOGIE_RELEASE
         if sliding != 0 and exc <= 0 and prev != BOGIE_RELEASE:
@@ -371,21 +414,17 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
                 t = st.target_min
             st.target[b] = t
         if mode == BOGIE_RELEASE:
-            if prev != BOGIE_RELEASE and prev != BOGIE_HOLD:
-                st.debt[b] = 0  # a new runaway: count its release ticks afresh
-            if st.debt[b] < STEP_MAX:
-                st.debt[b] += 1
+            # The first release since a fill: the wheel could not take this pressure.
+            if st.filled[b] != 0 or st.mod_active[b] == 0:
+                st.p_slip[b] = p
             st.mod_active[b] = 1
-            st.mod_timer[b] = 0
             st.step_count[b] = 0
+            st.hold_len[b] = st.reapply_hold_near
         return mode
     if st.mod_active[b] == 0:
         return BOGIE_FILL
-    if st.mod_timer[b] < RUN_MAX:
-        st.mod_timer[b] += 1
-    if st.mod_timer[b] > st.mod_end_ticks:
-        st.mod_active[b] = 0
-        st.step_count[b] = 0
+    if p >= st.p_end:
+        st.mod_active[b] = 0  # back at the full application: modulation is over
         return BOGIE_FILL
     if recovering != 0:
         return BOGIE_HOLD
@@ -395,16 +434,62 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
         if t > st.target_max:
             t = st.target_max
         st.target[b] = t
-    # Back quickly to just below the pressure of the last runaway (one fill step for
-    # each release tick it took, but one), then on slowly.
-    hold = st.reapply_hold_near
-    if st.debt[b] > 1 and exc <= -(lim >> 1):
-        hold = st.reapply_hold
+    # Quick steps back to just below the pressure of the last runaway, then slow ones,
+    # each spaced less than the one before while none causes a runaway.
+    slip = st.p_slip[b]
+    aim = slip - slip * st.reapply_gap // Q16_ONE  # int64 product, both >= 0
+    quick = 1 if p + press_step(st.fill_step, b, p, st.p_seg) <= aim else 0
+    hold = st.reapply_hold if quick != 0 else st.hold_len[b]
     if st.step_count[b] >= hold:
         st.step_count[b] = 0
-        if st.debt[b] > 0:
-            st.debt[b] -= 1
+        if quick == 0:
+            h = st.hold_len[b] >> 1
+            if h < st.reapply_hold:
+                h = st.reapply_hold
+            st.hold_len[b] = h
         return BOGIE_FILL
     if st.step_count[b] < STEP_MAX:
         st.step_count[b] += 1
     return BOGIE_HOLD
+
+
+def recovery_creep(st: CoreState, j: int, c: int, dv_est: int, lim: int) -> int:
+    """Wheelset j's creep ``c`` as the no-recovery check (firmware.safety) sees it: at
+    most ``lim`` while the wheel re-accelerates faster than ``reacc_dv`` (it is
+    recovering; the adaptive logic holds then instead of venting, so its creep stays
+    above the limit longer than under release).  An encoder reading slow follows v_est
+    and never re-accelerates against it, so it is still caught."""
+    if c > lim and st.fresh[j] != 0 and st.wheel_dv[j] - dv_est > st.reacc_dv:
+        return lim
+    return c
+
+
+def press_step(table: list[int], b: int, p: int, seg: int) -> int:
+    """Bogie b's per-tick pressure step (Q16 bar, >= 0) at pressure ``p`` (Q16 bar
+    gauge, clamped to the table), interpolated linearly in ``table`` (fill_step or
+    vent_step, spacing ``seg`` > 0)."""
+    if p < 0:
+        p = 0
+    k = p // seg  # both >= 0
+    if k >= PRESS_SEGS:
+        return table[b * PRESS_POINTS + PRESS_SEGS]
+    i = b * PRESS_POINTS + k
+    lo = table[i]
+    return lo + div_trunc((table[i + 1] - lo) * (p - k * seg), seg)
+
+
+def track_pressure(st: CoreState, b: int, mode: int) -> None:
+    """Advance bogie b's pressure estimate by one tick of ``mode``: OFF and FILL fill
+    toward the full application, RELEASE vents, HOLD keeps it."""
+    p = st.p_est[b]
+    if mode == BOGIE_RELEASE:
+        p -= press_step(st.vent_step, b, p, st.p_seg)
+        if p < 0:
+            p = 0
+        st.filled[b] = 0
+    elif mode != BOGIE_HOLD:
+        p += press_step(st.fill_step, b, p, st.p_seg)
+        if p > st.p_full:
+            p = st.p_full
+        st.filled[b] = 1
+    st.p_est[b] = p
