@@ -115,14 +115,14 @@ def c_build_dir(controller: str, pulses_per_rev: int | None) -> Path:
     return out
 
 
-def build_c(controller: str, pulses_per_rev: int | None) -> Path:
-    """Build (or find up to date) the C firmware; returns the executable's path."""
-    out = c_build_dir(controller, pulses_per_rev)
-    exe = out / C_EXECUTABLE
-    target = str(exe.relative_to(ROOT))
+def make_target(target: Path, what: str, packages: str) -> Path:
+    """``make`` the file ``target`` (or find it up to date) in the project folder;
+    returns it.  FirmwareError with make's last line if that fails; ``what`` names the
+    thing in the message, ``packages`` what to install when there is no make."""
+    name = str(target.relative_to(ROOT))
     try:
         done = subprocess.run(
-            ["make", "--no-print-directory", "-s", target],
+            ["make", "--no-print-directory", "-s", name],
             cwd=ROOT,
             capture_output=True,
             text=True,
@@ -131,17 +131,23 @@ def build_c(controller: str, pulses_per_rev: int | None) -> Path:
         )
     except FileNotFoundError:
         raise FirmwareError(
-            "the C firmware cannot be built: no `make` on this machine; install it "
-            "(apt-get install make gcc)"
+            f"{what} cannot be built: no `make` on this machine; install it "
+            f"(apt-get install {packages})"
         ) from None
-    if done.returncode != 0 or not exe.exists():
+    if done.returncode != 0 or not target.exists():
         lines = [ln for ln in (done.stderr or done.stdout).splitlines() if ln.strip()]
         why = lines[-1] if lines else f"status {done.returncode}"
         raise FirmwareError(
-            f"the C firmware could not be built (make {target}: {why}); run that make "
+            f"{what} could not be built (make {name}: {why}); run that make "
             "command in the project folder to see the whole output"
         )
-    return exe
+    return target
+
+
+def build_c(controller: str, pulses_per_rev: int | None) -> Path:
+    """Build (or find up to date) the C firmware; returns the executable's path."""
+    exe = c_build_dir(controller, pulses_per_rev) / C_EXECUTABLE
+    return make_target(exe, "the C firmware", "make gcc")
 
 
 def _c_prepare(run: FirmwareRun) -> None:

@@ -10,10 +10,9 @@ source (``lockstep``: Sync; ``realtime``: SysTick) and one controller (``paper``
 
 from __future__ import annotations
 
-import subprocess
 from pathlib import Path
 
-from hil.firmwares import ROOT, FirmwareError, c_build_dir
+from hil.firmwares import ROOT, FirmwareError, c_build_dir, make_target
 
 BOARD_BUILD_DIR = ROOT / "build" / "port" / "m4-board"
 MODES = ("lockstep", "realtime")
@@ -33,27 +32,4 @@ def image_path(mode: str, controller: str, pulses_per_rev: int | None) -> Path:
 
 def build_image(mode: str, controller: str, pulses_per_rev: int | None) -> Path:
     """Build (or find up to date) the image; FirmwareError with make's last line."""
-    image = image_path(mode, controller, pulses_per_rev)
-    target = str(image.relative_to(ROOT))
-    try:
-        done = subprocess.run(
-            ["make", "--no-print-directory", "-s", target],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            check=False,
-            timeout=600,
-        )
-    except FileNotFoundError:
-        raise FirmwareError(
-            "the board image cannot be built: no `make` on this machine; install it "
-            "(apt-get install make)"
-        ) from None
-    if done.returncode != 0 or not image.exists():
-        lines = [ln for ln in (done.stderr or done.stdout).splitlines() if ln.strip()]
-        why = lines[-1] if lines else f"status {done.returncode}"
-        raise FirmwareError(
-            f"the board image could not be built (make {target}: {why}); run that make "
-            "command in the project folder to see the whole output"
-        )
-    return image
+    return make_target(image_path(mode, controller, pulses_per_rev), "the board image", "make")
