@@ -228,6 +228,37 @@ class CoreVars:
             getattr(self, name)[:] = getattr(other, name)
 
 
+ADAPTIVE_CONSTANTS = (
+    "mode",
+    "factor_band",
+    "band_margin",
+    "learned_margin",
+    "learn_speed",
+    "learn_accel",
+    "learn_settle",
+    "learn_shift",
+    "learned_ticks",
+    "amin_dt_ad",
+    "amin_dt_mod",
+    "target_init",
+    "target_min",
+    "target_max",
+    "target_rise",
+    "slide_dv",
+    "reacc_dv",
+    "reapply_hold",
+    "reapply_hold_near",
+    "reapply_gap",
+    "p_full",
+    "p_seg",
+    "p_end",
+    "fill_step",
+    "vent_step",
+)
+"""The constants ``core.init`` sets for the adaptive logic only (CoreState's last
+slots; the vector files of adaptive runs list them in their header)."""
+
+
 class CoreState(CoreVars):
     """The controller instance: the constants ``init`` derives, and (inherited from
     ``CoreVars``) the changing state. ``step`` reads the constants and never writes
@@ -299,31 +330,7 @@ class CoreState(CoreVars):
         "zero_ticks",
         "norec_ticks",
         "min_advance_us",
-        "mode",
-        "factor_band",
-        "band_margin",
-        "learned_margin",
-        "learn_speed",
-        "learn_accel",
-        "learn_settle",
-        "learn_shift",
-        "learned_ticks",
-        "amin_dt_ad",
-        "amin_dt_mod",
-        "target_init",
-        "target_min",
-        "target_max",
-        "target_rise",
-        "slide_dv",
-        "reacc_dv",
-        "reapply_hold",
-        "reapply_hold_near",
-        "reapply_gap",
-        "p_full",
-        "p_seg",
-        "p_end",
-        "fill_step",
-        "vent_step",
+        *ADAPTIVE_CONSTANTS,
     )
 
     def __init__(self) -> None:

@@ -51,7 +51,7 @@ from firmware.calibration import (  # noqa: E402
     Calibration,
     load_calibration,
 )
-from firmware.state import CoreInputs, CoreOutputs, CoreState  # noqa: E402
+from firmware.state import ADAPTIVE_CONSTANTS, CoreInputs, CoreOutputs, CoreState  # noqa: E402
 
 VECTOR_DIR = ROOT / "tests" / "vectors"
 FORMAT_VERSION = "wsp-core-vectors 1"
@@ -531,35 +531,6 @@ CONSTANTS = (
     "min_advance_us",
 )
 """Fixed-point constants ``core.init`` derives (CoreState), written to the header."""
-
-ADAPTIVE_CONSTANTS = (
-    "mode",
-    "factor_band",
-    "band_margin",
-    "learned_margin",
-    "learn_speed",
-    "learn_accel",
-    "learn_settle",
-    "learn_shift",
-    "learned_ticks",
-    "amin_dt_ad",
-    "amin_dt_mod",
-    "target_init",
-    "target_min",
-    "target_max",
-    "target_rise",
-    "slide_dv",
-    "reacc_dv",
-    "reapply_hold",
-    "reapply_hold_near",
-    "reapply_gap",
-    "p_full",
-    "p_seg",
-    "p_end",
-    "fill_step",
-    "vent_step",
-)
-"""The adaptive logic's constants, written to the header of the adaptive runs."""
 
 
 def _value_text(v: object) -> str:
