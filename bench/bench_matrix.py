@@ -4,13 +4,13 @@ cluster, with 1 and 2 workers each, in one run.
 Usage: .venv/bin/python bench/bench_matrix.py [--matrix smoke] [--sample N]
        [--repeats 3] [--controllers off,paper,ideal]
 
-The four executors (pool and Dask, 1 and 2 workers) are started and warmed first (every
-worker has imported the runner); then each of `--repeats` rounds runs the matrix once
-on every executor, in an order rotated from round to round, so that a change of the
-machine's speed falls on all four alike (hil.matrix.schedule.execute, the ideal
-reference first, then the controllers, as `wsp matrix` does; no CSV is written). The
-figure is runs per wall second, median of the rounds, and the scaling is the 2-worker
-figure over the 1-worker one. The Dask
+Each of `--repeats` rounds runs the matrix once on each of the four executors (pool
+and Dask, 1 and 2 workers), in an order rotated from round to round, so that a change
+of the machine's speed falls on all four alike; each executor is started and warmed
+(every worker has imported the runner) before its timed run and closed after it
+(hil.matrix.schedule.execute, the ideal reference first, then the controllers, as
+`wsp matrix` does; no CSV is written). The figure is runs per wall second, median of
+the rounds, and the scaling is the 2-worker figure over the 1-worker one. The Dask
 cluster listens on loopback only. Wall-clock: another load on the machine lowers the
 figures and the scaling (with other processes on both cores, 2 workers cannot get
 2 cores): each repeat prints the 1-minute load average beside its time, and the CPU
@@ -30,6 +30,7 @@ import os
 import statistics
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import NamedTuple
 
@@ -76,6 +77,21 @@ class Setup(NamedTuple):
     executor: Executor
 
 
+@contextlib.contextmanager
+def started(label: str, workers: int) -> Iterator[Setup]:
+    """One executor, started and warmed (every worker has imported the runner), closed
+    (its processes gone) on leaving."""
+    with contextlib.ExitStack() as stack:
+        if label == "process pool":
+            ex: Executor = PoolExecutor(workers)
+        else:
+            ex = DaskExecutor(stack.enter_context(local_cluster(workers)))
+        stack.callback(ex.close)
+        for f in [ex.submit(_warm, None) for _ in range(2 * workers)]:
+            f.result()
+        yield Setup(label, workers, ex)
+
+
 def run_once(setup: Setup, args: argparse.Namespace) -> tuple[float, float]:
     """The matrix's runs once on `setup`: (wall s, CPU s of every process)."""
     spec = load_matrix(args.matrix)
@@ -96,40 +112,28 @@ def run_once(setup: Setup, args: argparse.Namespace) -> tuple[float, float]:
 
 
 def measure_all(args: argparse.Namespace) -> dict[str, dict[int, Figures]]:
-    """Every executor started and warmed first, then the repeats interleaved (each
-    repeat runs every executor once, in an order rotated by one from the last), so a
-    change of the machine's speed during the bench falls on all four alike."""
+    """The repeats interleaved: each round runs the matrix once on each of the four
+    executors, in an order rotated by one from the last round, so that a change of the
+    machine's speed during the bench falls on all four alike. Only the executor being
+    measured is alive (an idle Dask cluster's heartbeats take CPU from the busy one);
+    starting and warming it is not timed."""
     spec = load_matrix(args.matrix)
     cases = spec.cases(SampleSpec(args.sample, 0) if args.sample else None)
     todo = pending_runs(cases, parse_controllers(args.controllers), ())
     n_runs = sum(len(v) for v in todo.values())
-    with contextlib.ExitStack() as stack:
-        setups: list[Setup] = []
-        for n in (1, 2):
-            pool = PoolExecutor(n)
-            stack.callback(pool.close)
-            setups.append(Setup("process pool", n, pool))
-        for n in (1, 2):
-            address = stack.enter_context(local_cluster(n))
-            dask = DaskExecutor(address)
-            stack.callback(dask.close)
-            setups.append(Setup("Dask (local)", n, dask))
-        for s in setups:
-            for f in [s.executor.submit(_warm, None) for _ in range(2 * s.workers)]:
-                f.result()
-        samples: dict[int, list[tuple[float, float]]] = {i: [] for i in range(len(setups))}
-        for r in range(args.repeats):
-            order = [(i + r) % len(setups) for i in range(len(setups))]
-            for i in order:
-                samples[i].append(run_once(setups[i], args))
+    kinds = [("process pool", 1), ("process pool", 2), ("Dask (local)", 1), ("Dask (local)", 2)]
+    samples: dict[tuple[str, int], list[tuple[float, float]]] = {k: [] for k in kinds}
+    for r in range(args.repeats):
+        for i in range(len(kinds)):
+            kind = kinds[(i + r) % len(kinds)]
+            with started(*kind) as setup:
+                samples[kind].append(run_once(setup, args))
     results: dict[str, dict[int, Figures]] = {"process pool": {}, "Dask (local)": {}}
-    for i, s in enumerate(setups):
-        walls = [w for w, _ in samples[i]]
-        cpus = [c for _, c in samples[i]]
-        results[s.label][s.workers] = Figures(
-            statistics.median(n_runs / w for w in walls),
-            statistics.median(c / n_runs for c in cpus),
-            statistics.median(c / w for w, c in samples[i]),
+    for (label, workers), got in samples.items():
+        results[label][workers] = Figures(
+            statistics.median(n_runs / w for w, _ in got),
+            statistics.median(c / n_runs for _, c in got),
+            statistics.median(c / w for w, c in got),
         )
     return results
 
