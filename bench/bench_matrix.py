@@ -1,7 +1,7 @@
 """Matrix throughput: runs per second on the process pool and on a local Dask
 cluster, with 1 and 2 workers each, in one run.
 
-Usage: .venv/bin/python bench/bench_matrix.py [--matrix smoke] [--sample N]
+Usage: .venv/bin/python bench/bench_matrix.py [--matrix en15595-like] [--sample 12]
        [--repeats 3] [--controllers off,paper,ideal]
 
 Each of `--repeats` rounds runs the matrix once on each of the four executors (pool
@@ -172,8 +172,11 @@ def cpu_estimate(args: argparse.Namespace) -> None:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--matrix", default="smoke")
-    p.add_argument("--sample", type=int, default=0, help="a sample of N cases (0: all)")
+    # 12 cases of the default matrix: runs of the lengths a real programme has (the
+    # smoke matrix's short runs leave the last one alone on a worker for a larger
+    # share of the time), three rounds in about two minutes
+    p.add_argument("--matrix", default="en15595-like")
+    p.add_argument("--sample", type=int, default=12, help="a sample of N cases (0: all)")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--controllers", default="off,paper,ideal")
     p.add_argument(
