@@ -105,16 +105,12 @@ def _in_vcan(argv: list[str], mode: str, scenario: str, out: Path) -> None:
     """Run argv where a vcan0 is: the host's, else a UML guest with the m4 board's
     QEMU on the host for the session."""
     from hil.hil_run import HilSettings, uml_firmware_session
-    from hil.vcan import host_has_vcan
-
-    if host_has_vcan("vcan0"):
-        subprocess.run(argv, cwd=ROOT, check=False)
-        return
-    from hil.uml import run_in_guest
+    from hil.uml import run_on_vcan0
 
     st = HilSettings(scenario, mode=mode, firmware="m4")
-    with uml_firmware_session(st, out) as env:
-        run_in_guest(argv, cwd=str(ROOT), env=env, timeout_s=3600)
+    run_on_vcan0(
+        argv, cwd=str(ROOT), timeout_s=3600, guest_session=lambda: uml_firmware_session(st, out)
+    )
 
 
 def percentile(xs: list[float], q: float) -> float:

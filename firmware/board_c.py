@@ -22,15 +22,14 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import hashlib
-import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from can_dbc.controller import CREEP, STATUS, BoardFrames
 from can_dbc.scaling import FixedToRaw, fixed_to_raw
 from firmware import nvm
-from firmware.calibration import CalibrationError, calibration_path, load_calibration
-from firmware.calibration_c import PortError, emit_c
+from firmware.calibration import calibration_path, load_calibration
+from firmware.calibration_c import PortError, emit_c, write_or_error
 from firmware.core import init
 from firmware.faults import N_FAULT_BITS, STATUS_MASK, describe
 from firmware.fixed import Q16_SHIFT, WHEEL_FACTOR_SHIFT
@@ -158,16 +157,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="whose calibration file without --calibration (paper: paper.toml, else default)",
     )
     args = ap.parse_args(argv)
-    try:
+
+    def write() -> None:
         headers = build_headers(args.calibration, args.pulses_per_rev, args.controller)
         write_headers(args.dir, headers)
-    except (CalibrationError, PortError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"error: {args.dir}: cannot be written ({exc.strerror or exc})", file=sys.stderr)
-        return 2
-    return 0
+
+    return write_or_error(write, args.dir)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ from __future__ import annotations
 import argparse
 import re
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
@@ -145,9 +145,34 @@ def emit_c(st: CoreState, source: str) -> str:
     )
 
 
+def write_or_error(write: Callable[[], None], target: object, *errors: type[Exception]) -> int:
+    """Run a generator's ``write``: 0 on success, else 2 and one ``error:`` line on stderr.
+
+    A calibration, port (or one of ``errors``) problem prints its own message, which
+    names the file and field; ``target`` that cannot be written, or an input that
+    cannot be read, is named with the reason. The generators' commands share it."""
+    from firmware.calibration import CalibrationError
+
+    own: tuple[type[Exception], ...] = (CalibrationError, PortError, *errors)
+    try:
+        write()
+    except own as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        out = Path(str(target))
+        if exc.filename is None or Path(exc.filename) in (out, *out.parents):
+            print(f"error: {target}: cannot be written ({reason})", file=sys.stderr)
+        else:  # an input the generator reads
+            print(f"error: {exc.filename}: {reason}", file=sys.stderr)
+        return 2
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """The ``python -m firmware.calibration`` command; 0 on success, 2 with one error line."""
-    from firmware.calibration import DEFAULT_PATH, CalibrationError, load_calibration
+    from firmware.calibration import DEFAULT_PATH, load_calibration
     from firmware.core import init
 
     ap = argparse.ArgumentParser(
@@ -159,24 +184,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--debug", action="store_true", help="constants of init(debug=True)")
     args = ap.parse_args(argv)
     path = Path(args.calibration) if args.calibration else DEFAULT_PATH
-    try:
-        cal = load_calibration(path)
-        st = init(cal, debug=args.debug)
+
+    def write() -> None:
+        st = init(load_calibration(path), debug=args.debug)
         if args.emit_c is None:
             print(f"{path}: valid")
-            return 0
+            return
         source = "firmware/calibration/default.toml" if args.calibration is None else path.name
         text = emit_c(st, source)
         out = Path(args.emit_c)
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(text)
-    except (CalibrationError, PortError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"error: {args.emit_c}: cannot be written ({exc.strerror or exc})", file=sys.stderr)
-        return 2
-    return 0
+
+    return write_or_error(write, args.emit_c)
 
 
-__all__ = ["CField", "PortError", "c_struct", "check_names", "consts_initializer", "emit_c"]
+__all__ = [
+    "CField",
+    "PortError",
+    "c_struct",
+    "check_names",
+    "consts_initializer",
+    "emit_c",
+    "write_or_error",
+]

@@ -82,6 +82,7 @@ from firmware.scheduling import set_realtime_priority
 FAULT_LOG_MAX = 2000
 ENCODER_COUNTER_MAX_DELTA = 3  # E2E MaxDeltaCounter: up to 2 lost frames still fresh
 SPIN_S = 0.002  # realtime: poll instead of sleeping this close to a deadline
+DRAIN_MAX = 1024  # realtime: frames folded in at one deadline (a 100 ms tick brings ~70)
 CONTROLLERS = ("paper", "adaptive", "off")
 """``--controller``: the logic that drives the valves, or ``off`` (valves never energised)."""
 
@@ -138,6 +139,7 @@ class FirmwareNode:
         self.last_error = ""
         self.fault_log: list[tuple[int, int]] = []
         self._last_faults = 0
+        self._held: can.Message | None = None  # realtime: received after the last deadline
 
     def _reject(self, kind: str) -> None:
         self.rejected[kind] = self.rejected.get(kind, 0) + 1
@@ -262,6 +264,32 @@ class FirmwareNode:
             self.stop = True
             return None
 
+    def drain(self, deadline_wall_s: float) -> None:
+        """Fold in every frame received up to the deadline (``deadline_wall_s``, wall
+        clock, as the receive time stamps), without waiting; the first frame received
+        after it is held for the next tick.
+
+        A board's receive interrupt takes each frame as it arrives and its timer ticks
+        on time, so at a tick its latest-value buffers hold exactly the frames on the
+        bus before that instant. A process woken late may find frames still queued in
+        its socket, some from before the deadline and some after: without this the tick
+        would see some wheelsets' latest sample and others' older one, or readings newer
+        than its deadline. The host C firmware does the same (firmware/c/linux)."""
+        held = self._held
+        if held is not None:
+            if held.timestamp > deadline_wall_s:
+                return
+            self._held = None
+            self.handle(held)
+        for _ in range(DRAIN_MAX):
+            msg = self._recv(0.0)
+            if msg is None or self.stop:
+                return
+            if msg.timestamp > deadline_wall_s:
+                self._held = msg
+                return
+            self.handle(msg)
+
     def run_lockstep(self) -> None:
         while not self.stop:
             msg = self._recv(0.1)
@@ -288,9 +316,13 @@ class FirmwareNode:
                 left = deadline - now
                 msg = self._recv(min(left - SPIN_S, 0.1) if left > SPIN_S else 0.0)
                 if msg is not None:
+                    if self._held is not None:  # received after the last deadline
+                        self.handle(self._held)
+                        self._held = None
                     self.handle(msg)
                 continue
             jitter_us.append((now - deadline) * 1e6)
+            self.drain(deadline + time.time() - time.monotonic())
             self.tick()
             k += 1
             late = time.monotonic() - (t0 + k * period_s)

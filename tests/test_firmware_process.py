@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import can
@@ -59,3 +60,33 @@ def test_a_stop_request_ends_the_lockstep_drain_under_a_flood() -> None:
         node.run_lockstep()
         assert seen == 10, f"the node went on draining {seen - 10} frames after the stop"
         assert node.ticks == 0
+
+
+def test_a_late_realtime_tick_takes_the_frames_received_before_its_deadline() -> None:
+    """A tick woken late finds frames queued from before and after its deadline: it
+    folds in exactly those received up to the deadline (by their receive time stamps),
+    as a board's receive interrupt and on-time timer would, and the first later frame
+    waits for the next tick."""
+    codec = Codec()
+    with (
+        can.Bus(interface="virtual", channel="fw-late") as node_bus,
+        can.Bus(interface="virtual", channel="fw-late") as sender,
+    ):
+        node = FirmwareNode(node_bus, Board(load_calibration()))
+
+        def sample(sample_us: int) -> None:
+            for j in range(6):
+                raw = {"PulseCount": 100 + j, "EdgeTime": sample_us - 50, "SampleTime": sample_us}
+                sender.send(codec.make_message(f"EncoderReading{j + 1}", raw, scaling=False))
+
+        sample(10_000)
+        time.sleep(0.02)
+        deadline_wall_s = time.time()
+        time.sleep(0.02)
+        sample(20_000)
+        time.sleep(0.02)  # both samples queued before the late wake-up
+        node.drain(deadline_wall_s)
+        assert node.board.sample_us == [10_000] * 6  # none of the later sample
+        node.drain(time.time())
+        assert node.board.sample_us == [20_000] * 6
+        assert node.rejected == {}

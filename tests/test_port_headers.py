@@ -259,6 +259,28 @@ def test_emitter_bad_calibration_is_one_error_line(tmp_path: Path) -> None:
     assert not (tmp_path / "x.h").exists()
 
 
+def _one_error_line(argv: list[str]) -> str:
+    r = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, check=False)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    return lines[0]
+
+
+def test_generators_name_the_file_they_cannot_write_or_read(tmp_path: Path) -> None:
+    """Every header generator's command: one line naming the file and why."""
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")  # a folder cannot be made inside a plain file
+    target = blocker / "x.h"
+    line = _one_error_line([sys.executable, "-m", "firmware.calibration", "--emit-c", str(target)])
+    assert line.startswith(f"error: {target}: cannot be written (")
+    line = _one_error_line([sys.executable, "-m", "firmware.board_c", str(blocker / "inc")])
+    assert line.startswith(f"error: {blocker / 'inc'}: cannot be written (")
+    missing = tmp_path / "no-such-vectors.txt"
+    tool = str(ROOT / "tools" / "port_vector_cals.py")
+    line = _one_error_line([sys.executable, tool, str(tmp_path / "cals.c"), str(missing)])
+    assert line.startswith(f"error: {missing}: ") and "cannot be written" not in line
+
+
 def test_the_core_needs_nothing_but_string_h_and_integer_division() -> None:
     """The Cortex-M4 core library defines every wsp_ symbol it uses and calls nothing
     outside itself but memcpy/memset and libgcc's 64-bit division: no float helpers

@@ -22,6 +22,7 @@ import tempfile
 import threading
 import time
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
@@ -319,14 +320,26 @@ def run_on_vcan0(
     env: dict[str, str] | None = None,
     timeout_s: float = 600,
     log_path: str | None = None,
+    guest_session: Callable[[], contextlib.AbstractContextManager[dict[str, str]]] | None = None,
 ) -> tuple[int, str]:
     """Run ``argv`` where a ``vcan0`` is: on the host if it has one, else in a guest
     (``run_in_guest``).  Returns the exit code and where it ran ("host vcan0" or
-    "UML guest vcan0").  On the host ``timeout_s`` and ``log_path`` apply as well."""
+    "UML guest vcan0").  On the host ``timeout_s`` and ``log_path`` apply as well.
+
+    ``guest_session``, only in a guest: what must run on the host around the guest
+    (the PIL board's QEMU and its serial lines, hil.hil_run.uml_firmware_session); its
+    context gives the guest's extra environment."""
     from hil.vcan import host_has_vcan
 
     if not host_has_vcan("vcan0"):
-        code = run_in_guest(argv, cwd=cwd, env=env, timeout_s=timeout_s, log_path=log_path)
+        if guest_session is None:
+            code = run_in_guest(argv, cwd=cwd, env=env, timeout_s=timeout_s, log_path=log_path)
+            return code, "UML guest vcan0"
+        with guest_session() as session_env:
+            code = run_in_guest(
+                argv, cwd=cwd, env={**(env or {}), **session_env}, timeout_s=timeout_s,
+                log_path=log_path,
+            )  # fmt: skip
         return code, "UML guest vcan0"
     full_env = None if env is None else {**os.environ, **env}
     try:
