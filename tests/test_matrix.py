@@ -262,7 +262,8 @@ def test_ctrl_c_stops_the_command_cleanly_and_resume_finishes(pool_run, tmp_path
     import psutil
 
     out = tmp_path / "run"
-    argv = ["matrix", "--matrix", "smoke", "--sample", "3", "--seed", "4", "--out", str(out)]
+    argv = ["matrix", "--matrix", "smoke", "--sample", "3", "--seed", "4", "--out", str(out),
+            "--controller", CONTROLLERS]  # fmt: skip
     proc = subprocess.Popen(
         [sys.executable, "-m", "hil.cli", *argv, "--workers", "2", "--no-figures"],
         stdout=subprocess.PIPE,

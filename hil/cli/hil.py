@@ -16,7 +16,7 @@ from hil.errors import UserError
 def add_subparser(sub: Any) -> None:
     p = sub.add_parser("hil", help="run firmware and plant as processes over CAN, record, report")
     p.add_argument("--scenario", required=True, help="scenario name (plant_sim/scenarios) or path")
-    p.add_argument("--controller", choices=("off", "paper", "adaptive"), default="paper")
+    p.add_argument("--controller", choices=("off", "paper", "adaptive"), default="adaptive")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--interface", default="socketcan", help="python-can interface")
     p.add_argument("--channel", default="vcan0", help="CAN channel")

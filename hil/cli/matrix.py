@@ -93,9 +93,9 @@ def add_subparser(sub: Any) -> None:
     add_selection_arguments(p)
     p.add_argument(
         "--controller",
-        default="off,paper,ideal",
+        default="off,paper,adaptive,ideal",
         help="comma-separated controllers, each NAME or paper:CALIBRATION_FILE "
-        "(default off,paper,ideal)",
+        "(default off,paper,adaptive,ideal)",
     )
     p.add_argument("--list-cases", action="store_true", help="print the cases and stop")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")

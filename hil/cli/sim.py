@@ -16,7 +16,7 @@ from plant_sim.scenario import Scenario, load_scenario
 def add_subparser(sub: Any) -> None:
     p = sub.add_parser("sim", help="run a scenario in-process (plant + controller)")
     p.add_argument("--scenario", required=True, help="scenario name (plant_sim/scenarios) or path")
-    p.add_argument("--controller", choices=CONTROLLERS, default="paper")
+    p.add_argument("--controller", choices=CONTROLLERS, default="adaptive")
     p.add_argument("--params", help="wagon parameter file (default: the scenario's wagon)")
     p.add_argument("--json", type=Path, help="write the metrics JSON here")
     p.add_argument("--plots", type=Path, help="write the PNG figures into this folder")

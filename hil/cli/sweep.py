@@ -31,7 +31,7 @@ def add_subparser(sub: Any) -> None:
     p = sub.add_parser("sweep", help="rank calibration value combinations over a matrix")
     add_selection_arguments(p)
     p.add_argument(
-        "--controller", default="paper", help="the controller to calibrate (paper, adaptive)"
+        "--controller", default="adaptive", help="the controller to calibrate (adaptive, paper)"
     )
     p.add_argument(
         "--calibration",
