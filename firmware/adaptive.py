@@ -78,23 +78,21 @@ its pressure estimate is a model of the valves, not a measurement (above).
 
 from __future__ import annotations
 
-from firmware.estimator import estimate, extrapolate
 from firmware.faults import (
     FACTOR_OUT_OF_BAND,
     FACTORS_REJECTED,
     FACTORS_UNLEARNED,
-    NO_VALID_WHEEL,
     NOT_READY,
     WHEEL_FAULTY_MASK,
     WHEEL_FAULTY_SHIFT,
-    WHEEL_INVALID_0,
+    WHEEL_INVALID_MASK,
+    WHEEL_INVALID_SHIFT,
 )
 from firmware.fixed import (
     ACCEL_FILTER_SHIFT,
     I32_MAX,
     PRESS_SEGS,
     Q16_ONE,
-    U16_MASK,
     WHEEL_FACTOR_ONE,
     div_trunc,
     violations_i32,
@@ -104,10 +102,8 @@ from firmware.safety import (
     bogie_faults,
     bogie_guard,
     check_recovery,
-    check_wheel,
-    standstill_reset,
 )
-from firmware.slide_logic import BOGIE_FILL, BOGIE_HOLD, BOGIE_OFF, BOGIE_RELEASE, creep_q16
+from firmware.slide_logic import BOGIE_FILL, BOGIE_HOLD, BOGIE_OFF, BOGIE_RELEASE
 from firmware.state import (
     N_BOGIES,
     N_WHEELSETS,
@@ -117,7 +113,7 @@ from firmware.state import (
     CoreState,
 )
 from firmware.tick_end import finish
-from firmware.wheel_speed import update_wheel
+from firmware.tick_start import start_tick
 
 RUN_MAX = 0xFFFF  # uint16 saturation of learn_run, learn_ticks
 STEP_MAX = 0xFF  # uint8 saturation of step_count
@@ -127,59 +123,8 @@ TRUST_TICKS = 4  # learning updates after which the band is no longer added to t
 
 def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
     """One tick of the adaptive logic: read ``inputs``, update ``st``, write ``out``."""
-    counts = inputs.pulse_count
-    edges = inputs.edge_time_us
-    samples = inputs.sample_time_us
-    valids = inputs.valid
-    speed = st.speed
-    ready = st.ready
     fresh = st.fresh
-    corr = st.corr_speed
-    factor = st.wheel_factor
-    dvs = st.wheel_dv
     viol_before = st.width_violations
-
-    tick = st.tick
-    out.tick = tick
-    st.tick = (tick + 1) & U16_MASK
-
-    faults = 0  # uint32
-    v_max = -1  # int32 Q16.16, fastest corrected fresh speed
-    v_2nd = -1  # int32 Q16.16, second fastest
-    n_fresh = 0  # uint8
-    moving = 1 if st.v_est_ready != 0 and st.v_est >= st.cutoff else 0
-    unusable = 0  # uint8 bit j: wheelset j unusable or judged faulty this tick
-    j = 0
-    while j < N_WHEELSETS:
-        prev_speed = speed[j]
-        prev_fresh = fresh[j]
-        prev_corr = corr[j]
-        bits = update_wheel(st, j, counts[j], edges[j], samples[j], valids[j])
-        bits |= check_wheel(st, j, bits, prev_speed, prev_fresh, moving)
-        faults |= bits
-        prod = speed[j] * factor[j]  # int64 < 2**31 * 2**25
-        c = prod // WHEEL_FACTOR_ONE  # both >= 0: C truncation
-        if c > I32_MAX:
-            c = I32_MAX
-        corr[j] = c
-        if st.debug:
-            st.width_violations += violations_i64(prod) + violations_i32(factor[j])
-        if bits & (WHEEL_INVALID_0 << j):
-            unusable |= 1 << j
-            dvs[j] = 0
-        elif fresh[j] != 0:
-            n_fresh += 1
-            dvs[j] = c - prev_corr if prev_fresh != 0 else 0
-            if c > v_max:
-                v_2nd = v_max
-                v_max = c
-            elif c > v_2nd:
-                v_2nd = c
-        else:
-            dvs[j] = 0
-        j += 1
-    if st.factors_learned == 0 and v_2nd >= 0:
-        v_max = v_2nd
 
     prev_v = st.v_est  # int32 Q16.16
     prev_ready = st.v_est_ready
@@ -189,16 +134,16 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
         if st.mod_active[b] != 0:
             amin = st.amin_dt_mod  # modulating: the rail is low, so is the deceleration
         b += 1
-    if v_max >= 0:
-        v_est = estimate(v_max, prev_v, prev_ready, amin)
-        st.v_est = v_est
-        st.v_est_ready = 1
-    elif prev_ready != 0:
-        v_est = extrapolate(prev_v, amin)
-        st.v_est = v_est
-        faults |= NO_VALID_WHEEL
-    else:
-        v_est = 0
+    # Corrected speeds; v_max the second fastest until the factors are learned.
+    faults = start_tick(st, inputs, out, 1, 1 if st.factors_learned == 0 else 0, amin)
+    v_est = st.v_est
+    unusable = (faults & WHEEL_INVALID_MASK) >> WHEEL_INVALID_SHIFT  # uint8 bit j: unusable
+    n_fresh = 0  # uint8, wheelsets measured and trusted this tick
+    j = 0
+    while j < N_WHEELSETS:
+        if fresh[j] != 0 and unusable & (1 << j) == 0:
+            n_fresh += 1
+        j += 1
     dv_est = 0  # int32 Q16.16 per tick
     if prev_ready != 0 and st.v_est_ready != 0:
         dv_est = v_est - prev_v
@@ -206,20 +151,7 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
     st.accel_f += dv_est - div_trunc(st.accel_f, 1 << ACCEL_FILTER_SHIFT)
     if st.debug:
         st.width_violations += violations_i32(dv_est) + violations_i32(st.accel_f)
-
-    if v_max >= 0 and v_est < st.cutoff:
-        standstill_reset(st)
-
     creep = out.creep
-    wheel_speed = out.wheel_speed
-    j = 0
-    while j < N_WHEELSETS:
-        wheel_speed[j] = corr[j]
-        if ready[j] != 0:
-            creep[j] = creep_q16(v_est, corr[j])
-        else:
-            creep[j] = 0
-        j += 1
 
     faults |= learn(st, v_est, n_fresh, unusable)
     if st.factors_learned == 0:

@@ -40,15 +40,14 @@ import math
 from typing import TYPE_CHECKING
 
 from firmware.adaptive import step_adaptive
-from firmware.estimator import estimate, extrapolate
 from firmware.faults import (
     FACTORS_REJECTED,
     N_FAULT_BITS,
-    NO_VALID_WHEEL,
     NOT_READY,
     WHEEL_FAULTY_MASK,
     WHEEL_FAULTY_SHIFT,
-    WHEEL_INVALID_0,
+    WHEEL_INVALID_MASK,
+    WHEEL_INVALID_SHIFT,
 )
 from firmware.fixed import (
     ACCEL_FILTER_GAIN,
@@ -56,7 +55,6 @@ from firmware.fixed import (
     PRESS_ONE_BAR,
     PRESS_SEGS,
     Q16_ONE,
-    U16_MASK,
     US_PER_S,
     WHEEL_FACTOR_ONE,
     to_fixed,
@@ -65,7 +63,6 @@ from firmware.safety import (
     bogie_faults,
     bogie_guard,
     check_recovery,
-    check_wheel,
     standstill_reset,
 )
 from firmware.slide_logic import (
@@ -74,7 +71,6 @@ from firmware.slide_logic import (
     BOGIE_OFF,
     BOGIE_RELEASE,
     bogie_decision,
-    creep_q16,
     threshold_q16,
 )
 from firmware.state import (
@@ -87,7 +83,7 @@ from firmware.state import (
     CoreVars,
 )
 from firmware.tick_end import finish
-from firmware.wheel_speed import update_wheel
+from firmware.tick_start import start_tick
 
 if TYPE_CHECKING:
     from firmware.calibration import Calibration
@@ -328,73 +324,12 @@ def step(state: CoreState, inputs: CoreInputs, outputs: CoreOutputs) -> None:
         return
     st = state
     out = outputs
-    counts = inputs.pulse_count
-    edges = inputs.edge_time_us
-    samples = inputs.sample_time_us
-    valids = inputs.valid
-    speed = st.speed
-    ready = st.ready
-    fresh = st.fresh
     viol_before = st.width_violations
-
-    tick = st.tick
-    out.tick = tick
-    st.tick = (tick + 1) & U16_MASK
-
-    # Wheel speeds, plausibility, and eq (15): the fastest trusted wheelset measured this
-    # tick (v_max) and the second fastest (v_2nd); reference_rank picks which one is used.
-    faults = 0
-    v_max = -1
-    v_2nd = -1
-    moving = 1 if st.v_est_ready != 0 and st.v_est >= st.cutoff else 0
-    unusable = 0  # bit j: wheelset j unusable or judged faulty this tick
-    j = 0
-    while j < N_WHEELSETS:
-        prev_speed = speed[j]
-        prev_fresh = fresh[j]
-        bits = update_wheel(st, j, counts[j], edges[j], samples[j], valids[j])
-        bits |= check_wheel(st, j, bits, prev_speed, prev_fresh, moving)
-        faults |= bits
-        if bits & (WHEEL_INVALID_0 << j):
-            unusable |= 1 << j
-        elif fresh[j] != 0:
-            s = speed[j]
-            if s > v_max:
-                v_2nd = v_max
-                v_max = s
-            elif s > v_2nd:
-                v_2nd = s
-        j += 1
-    if st.reference_rank == 2 and v_2nd >= 0:
-        v_max = v_2nd
-
-    # Eq (16)-(17).
-    if v_max >= 0:
-        v_est = estimate(v_max, st.v_est, st.v_est_ready, st.amin_dt)
-        st.v_est = v_est
-        st.v_est_ready = 1
-    elif st.v_est_ready != 0:
-        v_est = extrapolate(st.v_est, st.amin_dt)
-        st.v_est = v_est
-        faults |= NO_VALID_WHEEL
-    else:
-        v_est = 0
-
-    if v_max >= 0 and v_est < st.cutoff:
-        # Standstill seen on a trusted wheelset: the safety latches clear (the WSP is
-        # off below the cut-off, so this tick's decisions do not depend on them).
-        standstill_reset(st)
-
+    faults = start_tick(st, inputs, out, 0, 1 if st.reference_rank == 2 else 0, st.amin_dt)
+    v_est = st.v_est
+    unusable = (faults & WHEEL_INVALID_MASK) >> WHEEL_INVALID_SHIFT  # bit j: unusable or faulty
+    ready = st.ready
     creep = out.creep
-    wheel_speed = out.wheel_speed
-    j = 0
-    while j < N_WHEELSETS:
-        wheel_speed[j] = speed[j]
-        if ready[j] != 0:
-            creep[j] = creep_q16(v_est, speed[j])
-        else:
-            creep[j] = 0
-        j += 1
 
     bogie_state = out.bogie_state
     no_cmd = out.no_cmd
