@@ -12,10 +12,10 @@
 PORT_DIR := build/port
 PORT_C := firmware/c
 PORT_CORE_SRCS := $(addprefix $(PORT_C)/,wsp_core.c wsp_wheel_speed.c wsp_estimator.c \
-	wsp_slide_logic.c wsp_safety.c wsp_adaptive.c wsp_tick_end.c)
+	wsp_slide_logic.c wsp_safety.c wsp_adaptive.c wsp_tick_start.c wsp_tick_end.c)
 PORT_CORE_HDRS := $(addprefix $(PORT_C)/,wsp_core.h wsp_fixed.h wsp_faults.h \
 	wsp_wheel_speed.h wsp_estimator.h wsp_slide_logic.h wsp_safety.h wsp_adaptive.h \
-	wsp_tick_end.h)
+	wsp_tick_start.h wsp_tick_end.h)
 PORT_TEST_C := $(PORT_C)/test
 PORT_RUNNER_SRCS := $(PORT_TEST_C)/wsp_vectors.c $(PORT_DIR)/wsp_vector_cals.c
 PORT_RUNNER_HDRS := $(PORT_TEST_C)/wsp_vector_cals.h $(PORT_TEST_C)/wsp_measure.h

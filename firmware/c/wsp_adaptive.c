@@ -1,89 +1,42 @@
 /* The adaptive logic (firmware/adaptive.py, line for line). */
 #include "wsp_adaptive.h"
 
-#include "wsp_estimator.h"
 #include "wsp_faults.h"
 #include "wsp_fixed.h"
 #include "wsp_safety.h"
 #include "wsp_slide_logic.h"
 #include "wsp_tick_end.h"
-#include "wsp_wheel_speed.h"
+#include "wsp_tick_start.h"
 
 void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
                        wsp_core_outputs_t *out)
 {
     wsp_core_vars_t *v = &st->v;
     const wsp_core_consts_t *c = &st->c;
-    uint32_t faults = 0;
-    int32_t v_max = -1; /* fastest corrected fresh speed */
-    int32_t v_2nd = -1;
-    uint32_t n_fresh = 0;
-    uint32_t moving;
-    uint32_t unusable = 0; /* bit j: wheelset j unusable or judged faulty this tick */
-    int32_t prev_v;
-    uint8_t prev_ready;
+    uint32_t faults;
+    uint32_t n_fresh = 0; /* wheelsets measured and trusted this tick */
+    uint32_t unusable;    /* bit j: wheelset j unusable or judged faulty this tick */
+    int32_t prev_v = v->v_est;
+    uint8_t prev_ready = v->v_est_ready;
     int32_t v_est;
-    int32_t dv_est = 0; /* Q16.16 per tick */
-    int32_t amin;       /* Q16.16 per tick, this tick's deceleration bound */
-    uint16_t tick = v->tick;
+    int32_t dv_est = 0;           /* Q16.16 per tick */
+    int32_t amin = c->amin_dt_ad; /* Q16.16 per tick, this tick's deceleration bound */
     int j;
     int b;
 
-    out->tick = tick;
-    v->tick = (uint16_t)(tick + 1u);
-
-    moving = (v->v_est_ready != 0 && v->v_est >= c->cutoff) ? 1u : 0u;
-    for (j = 0; j < WSP_N_WHEELSETS; j++) {
-        int32_t prev_speed = v->speed[j];
-        uint32_t prev_fresh = v->fresh[j];
-        int32_t prev_corr = v->corr_speed[j];
-        int64_t cs;
-        int32_t cc;
-        uint32_t bits = wsp_update_wheel(st, j, in->pulse_count[j], in->edge_time_us[j],
-                                         in->sample_time_us[j], in->valid[j]);
-        bits |= wsp_check_wheel(st, j, bits, prev_speed, prev_fresh, moving);
-        faults |= bits;
-        cs = (int64_t)v->speed[j] * v->wheel_factor[j] / WSP_WHEEL_FACTOR_ONE; /* >= 0 */
-        cc = cs > WSP_I32_MAX ? WSP_I32_MAX : (int32_t)cs;
-        v->corr_speed[j] = cc;
-        if (bits & (WSP_WHEEL_INVALID_0 << j)) {
-            unusable |= 1u << j;
-            v->wheel_dv[j] = 0;
-        } else if (v->fresh[j] != 0) {
-            n_fresh++;
-            v->wheel_dv[j] = prev_fresh != 0u ? (int32_t)((int64_t)cc - prev_corr) : 0;
-            if (cc > v_max) {
-                v_2nd = v_max;
-                v_max = cc;
-            } else if (cc > v_2nd) {
-                v_2nd = cc;
-            }
-        } else {
-            v->wheel_dv[j] = 0;
-        }
-    }
-    if (v->factors_learned == 0 && v_2nd >= 0) {
-        v_max = v_2nd;
-    }
-
-    prev_v = v->v_est;
-    prev_ready = v->v_est_ready;
-    amin = c->amin_dt_ad;
     for (b = 0; b < WSP_N_BOGIES; b++) {
         if (v->mod_active[b] != 0) {
             amin = c->amin_dt_mod; /* modulating: the rail is low, so is the deceleration */
         }
     }
-    if (v_max >= 0) {
-        v_est = wsp_estimate(v_max, prev_v, prev_ready, amin);
-        v->v_est = v_est;
-        v->v_est_ready = 1;
-    } else if (prev_ready != 0) {
-        v_est = wsp_extrapolate(prev_v, amin);
-        v->v_est = v_est;
-        faults |= WSP_NO_VALID_WHEEL;
-    } else {
-        v_est = 0;
+    /* Corrected speeds; v_max the second fastest until the factors are learned. */
+    faults = wsp_start_tick(st, in, out, 1u, v->factors_learned == 0 ? 1u : 0u, amin);
+    v_est = v->v_est;
+    unusable = (faults & WSP_WHEEL_INVALID_MASK) >> WSP_WHEEL_INVALID_SHIFT;
+    for (j = 0; j < WSP_N_WHEELSETS; j++) {
+        if (v->fresh[j] != 0 && (unusable & (1u << j)) == 0u) {
+            n_fresh++;
+        }
     }
     if (prev_ready != 0 && v->v_est_ready != 0) {
         dv_est = (int32_t)((int64_t)v_est - prev_v);
@@ -91,15 +44,6 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
     /* accel_f = 8 x (first-order filtered dv_est), time constant 8 ticks. */
     v->accel_f = (int32_t)((int64_t)v->accel_f + dv_est -
                            v->accel_f / (1 << WSP_ACCEL_FILTER_SHIFT));
-
-    if (v_max >= 0 && v_est < c->cutoff) {
-        wsp_standstill_reset(st);
-    }
-
-    for (j = 0; j < WSP_N_WHEELSETS; j++) {
-        out->wheel_speed[j] = v->corr_speed[j];
-        out->creep[j] = (v->ready[j] != 0) ? wsp_creep_q16(v_est, v->corr_speed[j]) : 0;
-    }
 
     faults |= wsp_learn(st, v_est, n_fresh, unusable);
     if (v->factors_learned == 0) {

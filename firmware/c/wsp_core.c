@@ -7,13 +7,12 @@
 #include <string.h>
 
 #include "wsp_adaptive.h"
-#include "wsp_estimator.h"
 #include "wsp_faults.h"
 #include "wsp_fixed.h"
 #include "wsp_safety.h"
 #include "wsp_slide_logic.h"
 #include "wsp_tick_end.h"
-#include "wsp_wheel_speed.h"
+#include "wsp_tick_start.h"
 
 void wsp_core_init(wsp_core_state_t *st, const wsp_core_consts_t *consts)
 {
@@ -77,71 +76,18 @@ void wsp_core_step(wsp_core_state_t *st, const wsp_core_inputs_t *in, wsp_core_o
 {
     wsp_core_vars_t *v = &st->v;
     const wsp_core_consts_t *c = &st->c;
-    uint32_t faults = 0;
-    int32_t v_max = -1;
-    int32_t v_2nd = -1;
+    uint32_t faults;
     int32_t v_est;
-    uint32_t moving;
-    uint32_t unusable = 0; /* bit j: wheelset j unusable or judged faulty this tick */
-    uint16_t tick = v->tick;
-    int j;
+    uint32_t unusable; /* bit j: wheelset j unusable or judged faulty this tick */
     int b;
 
     if (c->mode == WSP_MODE_ADAPTIVE) {
         wsp_step_adaptive(st, in, out);
         return;
     }
-    out->tick = tick;
-    v->tick = (uint16_t)(tick + 1u);
-
-    /* Wheel speeds, plausibility, and eq (15): the fastest trusted wheelset measured
-     * this tick (v_max) and the second fastest (v_2nd). */
-    moving = (v->v_est_ready != 0 && v->v_est >= c->cutoff) ? 1u : 0u;
-    for (j = 0; j < WSP_N_WHEELSETS; j++) {
-        int32_t prev_speed = v->speed[j];
-        uint32_t prev_fresh = v->fresh[j];
-        uint32_t bits = wsp_update_wheel(st, j, in->pulse_count[j], in->edge_time_us[j],
-                                         in->sample_time_us[j], in->valid[j]);
-        bits |= wsp_check_wheel(st, j, bits, prev_speed, prev_fresh, moving);
-        faults |= bits;
-        if (bits & (WSP_WHEEL_INVALID_0 << j)) {
-            unusable |= 1u << j;
-        } else if (v->fresh[j] != 0) {
-            int32_t s = v->speed[j];
-            if (s > v_max) {
-                v_2nd = v_max;
-                v_max = s;
-            } else if (s > v_2nd) {
-                v_2nd = s;
-            }
-        }
-    }
-    if (c->reference_rank == 2 && v_2nd >= 0) {
-        v_max = v_2nd;
-    }
-
-    /* Eq (16)-(17). */
-    if (v_max >= 0) {
-        v_est = wsp_estimate(v_max, v->v_est, v->v_est_ready, c->amin_dt);
-        v->v_est = v_est;
-        v->v_est_ready = 1;
-    } else if (v->v_est_ready != 0) {
-        v_est = wsp_extrapolate(v->v_est, c->amin_dt);
-        v->v_est = v_est;
-        faults |= WSP_NO_VALID_WHEEL;
-    } else {
-        v_est = 0;
-    }
-
-    if (v_max >= 0 && v_est < c->cutoff) {
-        /* Standstill seen on a trusted wheelset: the safety latches clear. */
-        wsp_standstill_reset(st);
-    }
-
-    for (j = 0; j < WSP_N_WHEELSETS; j++) {
-        out->wheel_speed[j] = v->speed[j];
-        out->creep[j] = (v->ready[j] != 0) ? wsp_creep_q16(v_est, v->speed[j]) : 0;
-    }
+    faults = wsp_start_tick(st, in, out, 0u, c->reference_rank == 2 ? 1u : 0u, c->amin_dt);
+    v_est = v->v_est;
+    unusable = (faults & WSP_WHEEL_INVALID_MASK) >> WSP_WHEEL_INVALID_SHIFT;
 
     if (v->v_est_ready == 0) {
         faults |= WSP_NOT_READY;
