@@ -213,6 +213,9 @@ def test_step_and_callees_build_nothing() -> None:
     report = audit(core.step)
     # The walk must actually reach the helpers, or it proves nothing.
     for expected in (
+        "firmware.adaptive.step_adaptive",
+        "firmware.tick_start.start_tick",
+        "firmware.tick_end.finish",
         "firmware.wheel_speed.update_wheel",
         "firmware.wheel_speed.drop_reading",
         "firmware.estimator.estimate",

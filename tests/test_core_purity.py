@@ -14,7 +14,7 @@ import pytest
 FIRMWARE = Path(__file__).resolve().parent.parent / "firmware"
 CORE_MODULES = (
     "core", "fixed", "faults", "state", "wheel_speed", "estimator", "slide_logic", "safety",
-    "adaptive", "tick_end",
+    "adaptive", "tick_start", "tick_end",
 )  # fmt: skip
 FORBIDDEN = {
     "time", "socket", "cantools", "can", "plant_sim", "numpy", "hil", "can_dbc",
