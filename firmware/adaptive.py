@@ -129,9 +129,10 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
     prev_v = st.v_est  # int32 Q16.16
     prev_ready = st.v_est_ready
     amin = st.amin_dt_ad  # int32 Q16.16 per tick
+    mod_active = st.mod_active
     b = 0
     while b < N_BOGIES:
-        if st.mod_active[b] != 0:
+        if mod_active[b] != 0:
             amin = st.amin_dt_mod  # modulating: the rail is low, so is the deceleration
         b += 1
     # Corrected speeds; v_max the second fastest until the factors are learned.
@@ -141,7 +142,7 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
     n_fresh = 0  # uint8, wheelsets measured and trusted this tick
     j = 0
     while j < N_WHEELSETS:
-        if fresh[j] != 0 and unusable & (1 << j) == 0:
+        if fresh[j] != 0 and not unusable >> j & 1:
             n_fresh += 1
         j += 1
     dv_est = 0  # int32 Q16.16 per tick

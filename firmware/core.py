@@ -12,7 +12,8 @@ firmware.adaptive; the default calibration).  A board's power-up is ``init`` the
 
 In the paper's mode, ``step`` is one tick of the paper's controller (sec. 3): wheel
 speeds from the encoder readings (firmware.wheel_speed), v_est by eq (15)-(17)
-(firmware.estimator), creep by eq (14), Table 2 threshold and the bogie valve pairs
+(firmware.estimator), creep by eq (14), all three in the start of a tick both logics
+share (firmware.tick_start), then the Table 2 threshold and the bogie valve pairs
 (firmware.slide_logic).  It uses
 integers only (formats in firmware.fixed), builds no object, does no I/O, reads no
 clock and never raises: abnormal inputs become bits in ``out.faults``

@@ -1,10 +1,11 @@
 """Vehicle speed estimate v_est, paper eq (15)-(17), integers only (Q16.16 m/s).
 
-Eq (15): v_max, the reference peripheral speed, is chosen in the core
-(``firmware.core.step``) among the wheelsets measured and trusted this tick: the fastest
-(``reference_rank`` 1, the paper's rule) or the second fastest (``reference_rank`` 2,
-the default calibration, so that one encoder reading fast cannot raise v_est on its
-own; the fastest when only one was measured).  This module takes that v_max as given.
+Eq (15): v_max, the reference peripheral speed, is chosen at the start of a tick
+(``firmware.tick_start``) among the wheelsets measured and trusted this tick: the
+fastest (``reference_rank`` 1, the paper's rule) or the second fastest
+(``reference_rank`` 2, so that one encoder reading fast cannot raise v_est on its own;
+the fastest when only one was measured; the adaptive logic takes the second fastest
+until its diameter factors are learned).  This module takes that v_max as given.
 
 Eq (16)-(17) as read here: eq (17) defines a_est from v_est(t) itself, which eq (16)
 is computing, so a_est is evaluated with the candidate v_max:

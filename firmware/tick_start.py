@@ -26,7 +26,7 @@ from __future__ import annotations
 
 from firmware.estimator import estimate, extrapolate
 from firmware.faults import NO_VALID_WHEEL, WHEEL_INVALID_0
-from firmware.fixed import I32_MAX, U16_MASK, WHEEL_FACTOR_ONE, violations_i32, violations_i64
+from firmware.fixed import I32_MAX, U16_MASK, WHEEL_FACTOR_SHIFT, violations_i32, violations_i64
 from firmware.safety import check_wheel, standstill_reset
 from firmware.slide_logic import creep_q16
 from firmware.state import N_WHEELSETS, CoreInputs, CoreOutputs, CoreState
@@ -60,6 +60,7 @@ def start_tick(
     prev_ready = st.v_est_ready
     cutoff = st.cutoff
     moving = 1 if prev_ready != 0 and prev_v >= cutoff else 0
+    invalid = WHEEL_INVALID_0  # WHEEL_INVALID_0 << j
     j = 0
     while j < N_WHEELSETS:
         prev_speed = speed[j]
@@ -67,23 +68,25 @@ def start_tick(
         bits = update_wheel(st, j, counts[j], edges[j], samples[j], valids[j])
         bits |= check_wheel(st, j, bits, prev_speed, prev_fresh, moving)
         faults |= bits
-        trusted = 0 if bits & (WHEEL_INVALID_0 << j) else fresh[j]  # measured and trusted
+        trusted = 0 if bits & invalid else fresh[j]  # measured and trusted this tick
         c = speed[j]  # int32 Q16.16
         if correct != 0:
-            prod = c * factor[j]  # int64 < 2**31 * 2**25
-            c = prod // WHEEL_FACTOR_ONE  # both >= 0: C truncation
+            f = factor[j]
+            prod = c * f  # int64 < 2**31 * 2**25
+            c = prod >> WHEEL_FACTOR_SHIFT  # prod >= 0: the C division's truncation
             if c > I32_MAX:
                 c = I32_MAX
             dvs[j] = c - corr[j] if trusted != 0 and prev_fresh != 0 else 0
             corr[j] = c
             if debug:
-                st.width_violations += violations_i64(prod) + violations_i32(factor[j])
+                st.width_violations += violations_i64(prod) + violations_i32(f)
         if trusted != 0:
             if c > v_max:
                 v_2nd = v_max
                 v_max = c
             elif c > v_2nd:
                 v_2nd = c
+        invalid <<= 1
         j += 1
     if rank2 != 0 and v_2nd >= 0:
         v_max = v_2nd
