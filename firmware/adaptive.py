@@ -2,8 +2,9 @@
 
 One tick of it, ``step_adaptive``, called by ``firmware.core.step``.  It shares the
 paper's wheel speeds (firmware.wheel_speed), plausibility checks and safety timer
-(firmware.safety), v_est rule (firmware.estimator) and creep (eq 14), and differs in
-what follows:
+(firmware.safety), v_est rule (firmware.estimator) and creep (eq 14), the first of them
+through the start of a tick both logics run (firmware.tick_start), and differs in what
+follows:
 
 Diameter factors.  Each wheelset's speed is multiplied by its learned factor
 (``CoreVars.wheel_factor``, Q8.24, true radius over calibrated radius) before anything
