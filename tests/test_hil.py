@@ -8,7 +8,6 @@ a HIL check that did not run is not a pass.
 from __future__ import annotations
 
 import json
-import math
 import os
 import struct
 import subprocess
@@ -19,11 +18,11 @@ from pathlib import Path
 
 import can
 import pytest
+from realtime_checks import assert_no_release_above_edge_timing_speed
 
 from can_dbc import Codec
 from firmware import core, nvm
 from firmware.fixed import WHEEL_FACTOR_ONE, WHEEL_FACTOR_SHIFT
-from firmware.process import calibration_for
 from hil.offline import make_controller, run, simulate
 from hil.replay import replay_file
 from hil.trace import read_trace
@@ -222,38 +221,12 @@ def test_firmware_ends_with_valves_de_energised(hil_out: Path) -> None:
         assert _metrics(hil_out, name)["firmware_exit"] == 0
 
 
-def _edge_timing_creep_speed_mps() -> float:
-    """The speed below which the paper's edge-to-edge measurement alone can read its
-    lowest-band creep threshold on a wagon that does not slide.
-
-    Each wheelset's speed is the mean over its own window, from its latest edge before
-    the previous sample to its latest edge before this one; the windows of two
-    wheelsets end up to one pulse interval (pitch / v) apart. Decelerating at a, their
-    speeds then differ by up to a * pitch / v, a creep of a * pitch / v**2. With the
-    estimator's bound |a_min| (eq 16: v_est falls no faster; on dry rail it follows
-    the wagon) that reaches the 0-12 km/h threshold below v = sqrt(a * pitch / thr).
-    Where a tick falls between two samples decides which readings it takes, so in
-    realtime (ticks at any phase of the plant's samples) such a release may or may
-    not happen; lockstep ticks always at the same phase."""
-    cal = calibration_for("paper", None)
-    pitch_m = 2 * math.pi * cal.wheel_radius_m[0] / cal.pulses_per_rev
-    thr = cal.creep_threshold_pct[0] / 100
-    return math.sqrt(abs(cal.a_min_mps2) * pitch_m / thr)
-
-
 def test_realtime_run_keeps_its_deadlines(hil_out: Path) -> None:
     assert _status(hil_out, "dry_realtime") == 0
     m = _metrics(hil_out, "dry_realtime")
     assert m["stopped"] is True and m["locked_time_s"] == 0.0
-    # dry rail: the WSP releases no bogie, except where the paper's speed measurement
-    # itself reads the creep (see _edge_timing_creep_speed_mps)
-    v_floor = _edge_timing_creep_speed_mps()
-    assert 0.8 < v_floor < 1.4  # 3-5 km/h: the bound is about the cut-off, not the stop
-    trace = read_trace(hil_out / "dry_realtime" / "trace.log")
-    v_est_at = {s.tick: s.v_est for s in trace.status}
-    for vc in trace.valve_commands:
-        if vc.no != (0, 0, 0) or vc.nc != (0, 0, 0):
-            assert v_est_at[vc.tick] < v_floor, (vc, v_est_at[vc.tick])
+    # dry rail: no bogie out of fill, but where the speed measurement reads the creep
+    assert_no_release_above_edge_timing_speed(hil_out / "dry_realtime" / "trace.log")
     fw = json.loads((hil_out / "dry_realtime" / "firmware_stats.json").read_text())
     jitter = sorted(fw["jitter_us"])
     plant_stats = json.loads((hil_out / "dry_realtime" / "plant_stats.json").read_text())

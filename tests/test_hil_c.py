@@ -27,18 +27,21 @@ ADAPTIVE = ["--scenario", "paper-degraded-loaded", "--controller", "adaptive", "
 NVM_IN = "nvm_in.bin"  # the learned factors both firmwares power up with (written by drive)
 NVM_FACTORS = (1.004, 0.997, 1.0, 1.0021, 0.9988, 1.0)
 CASES = {
-    "c_lockstep": ["--scenario", "paper-degraded-loaded", "--firmware", "c", *LEAN],
-    "python_lockstep": ["--scenario", "paper-degraded-loaded", "--firmware", "python", *LEAN],
+    "c_lockstep": ["--scenario", "paper-degraded-loaded", "--controller", "paper",
+                   "--firmware", "c", *LEAN],
+    "python_lockstep": ["--scenario", "paper-degraded-loaded", "--controller", "paper",
+                        "--firmware", "python", *LEAN],
     "c_adaptive": [*ADAPTIVE, "--firmware", "c"],
     "python_adaptive": [*ADAPTIVE, "--firmware", "python"],
     "c_adaptive_nvm": [*ADAPTIVE, "--firmware", "c", "--nvm", "{out}/c_adaptive_nvm.bin"],
     "python_adaptive_nvm": [*ADAPTIVE, "--firmware", "python",
                             "--nvm", "{out}/python_adaptive_nvm.bin"],
-    "c_full_lockstep": ["--scenario", "paper-degraded-loaded", "--firmware", "c", "--no-plots"],
+    "c_full_lockstep": ["--scenario", "paper-degraded-loaded", "--controller", "paper",
+                        "--firmware", "c", "--no-plots"],
     "c_off_lockstep": ["--scenario", "paper-degraded-loaded", "--firmware", "c",
                        "--controller", "off", "--no-plots", *LEAN],
-    "c_realtime": ["--scenario", "dry-loaded-30", "--firmware", "c", "--mode", "realtime",
-                   "--no-plots"],
+    "c_realtime": ["--scenario", "dry-loaded-30", "--controller", "paper", "--firmware", "c",
+                   "--mode", "realtime", "--no-plots"],
 }  # fmt: skip
 
 
@@ -279,7 +282,10 @@ def test_c_realtime_run_keeps_its_deadlines(c_out: Path) -> None:
     assert _status(c_out)["c_realtime"] == 0
     m = _metrics(c_out, "c_realtime")
     assert m["stopped"] is True and m["locked_time_s"] == 0.0
-    assert m["valve_cycles"] == [0, 0, 0]  # dry rail: the WSP never releases
+    # dry rail: no bogie out of fill, but where the speed measurement reads the creep
+    from realtime_checks import assert_no_release_above_edge_timing_speed
+
+    assert_no_release_above_edge_timing_speed(c_out / "c_realtime" / "trace.log")
     fw = json.loads((c_out / "c_realtime" / "firmware_stats.json").read_text())
     plant = json.loads((c_out / "c_realtime" / "plant_stats.json").read_text())
     assert fw["firmware"] == "c" and fw["scheduling"] in ("fifo:50", "other")
