@@ -51,16 +51,23 @@ Modulation per bogie, from creep and from each wheelset's speed change against v
   away, even below the limit); the first such tick after a fill records ``p_slip``,
   the pressure estimate the wheel could not take;
 - but HOLD (NO=1, NC=0) instead when a wheelset re-accelerates faster than
-  ``reacc_dv`` (it is recovering: venting more wastes air), or on the tick after a
-  release unless the creep is above twice the limit (release comes in one-tick
-  pulses, each watched before the next);
+  ``reacc_dv`` (it is recovering: venting more wastes air), or for ``reapply_hold``
+  ticks after a release unless the creep is above twice the limit (release comes in
+  one-tick pulses, each watched for as long as the valves and the cylinder take to
+  pass a pressure step on to the wheels, about two ticks, before the next);
 - below the limit while modulating, re-application in steps of one FILL tick: every
   ``reapply_hold`` + 1 ticks while the next step keeps ``p_est`` at or below
   ``p_slip`` less ``reapply_gap`` of it (back quickly to just below the runaway),
   then slow steps, the first ``reapply_hold_near`` HOLD ticks after the runaway and
   each later one after half as many (down to ``reapply_hold``): the adhesion rises as
-  the wagon slows, or the rail has come back; the modulation ends (plain FILL) when
-  ``p_est`` is back within half a table step of the full application;
+  the wagon slows, or the rail has come back.  A slow step waits while a wheelset of
+  the bogie creeps at half the target or more: that pressure is at the peak already,
+  and the next step would run it away (the adhesion curve is flat there, so holding
+  loses little).  The modulation ends (plain FILL) when ``p_est`` is back within half
+  a table step of the full application;
+- a hold never reaches the safety timer (``safety_ticks`` out of fill would inhibit
+  the bogie until standstill, its wheels then locking on low rail): on the tick that
+  would be the timer's last, the bogie fills for one tick instead (a step);
 - not modulating: FILL.  On dry rail without a slide nothing here ever fires.
 The creep target starts at ``target_init`` and finds the adhesion peak itself: under
 the stepped re-application the brake force only grows, so a wheelset that runs away
@@ -260,6 +267,10 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
             faults |= found
             unusable |= (found & WHEEL_FAULTY_MASK) >> WHEEL_FAULTY_SHIFT
             mode = modulate(st, b, creep, dv_est, lim, active)
+            if mode == BOGIE_HOLD and st.out_run[b] >= st.safety_ticks - 1:
+                # A break before the safety timer would end the hold: one fill step.
+                mode = BOGIE_FILL
+                st.step_count[b] = 0
             bad = 1 if unusable & (3 << a) else 0
             if active != 0 and bogie_guard(st, b, mode, bad, 1 if mode >= BOGIE_HOLD else 0):
                 mode = BOGIE_OFF
@@ -401,8 +412,10 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     if exc > 0 or sliding != 0:
         if over == 0:
             mode = BOGIE_HOLD  # every wheelset over the limit is coming back
-        elif prev == BOGIE_RELEASE and exc <= lim:
-            mode = BOGIE_HOLD  # a one-tick pulse, then watch it act
+        elif exc <= lim and st.filled[b] == 0 and st.step_count[b] < st.reapply_hold:
+            # A one-tick pulse, then watch it act as long as a step takes to.
+            mode = BOGIE_HOLD
+            st.step_count[b] += 1
         else:
             mode = BOGIE_RELEASE
         if sliding != 0 and exc <= 0 and prev != BOGIE_RELEASE:
@@ -440,7 +453,8 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     aim = slip - slip * st.reapply_gap // Q16_ONE  # int64 product, both >= 0
     quick = 1 if p + press_step(st.fill_step, b, p, st.p_seg) <= aim else 0
     hold = st.reapply_hold if quick != 0 else st.hold_len[b]
-    if st.step_count[b] >= hold:
+    room = 1 if quick != 0 or cmax < st.target[b] >> 1 else 0
+    if st.step_count[b] >= hold and room != 0:
         st.step_count[b] = 0
         if quick == 0:
             h = st.hold_len[b] >> 1

@@ -279,6 +279,7 @@ class AdaptiveParams:
     cylinder_volume_l: tuple[float, ...] = (16.0, 13.0, 16.0)
     valve_conductance_dm3_s_bar: float = 10.0
     valve_critical_ratio: float = 0.3
+    safety_timer_s: float = 5.0
 
 
 P_ATM_BAR = 1.01325  # the standard atmosphere the NC valve vents to, bar absolute
@@ -362,6 +363,7 @@ class FloatAdaptive(FloatCore):
         self.filled = [False] * 3
         self.target = [self.p.creep_target_init_pct / 100.0] * 3
         self.prev_mode = [BOGIE_FILL] * 3
+        self.out_run = [0] * 3  # consecutive ticks out of fill (the safety timer's count)
         self.near = False  # a comparison lay within EPS of its threshold (tests stop there)
 
     CREEP_EPS = 5e-4  # creep (1 = 100 %): fixed-point creep error is below 2e-4
@@ -419,6 +421,10 @@ class FloatAdaptive(FloatCore):
         for b in range(3):
             lim = self.target[b] + margin
             m = self._modulate(b, out.creep, dv, dv_est, lim, ve >= self.cutoff)
+            safety_ticks = max(1, round(p.safety_timer_s / dt))
+            if m == BOGIE_HOLD and self.out_run[b] >= safety_ticks - 1:
+                m, self.steps[b] = BOGIE_FILL, 0  # the break before the safety timer
+            self.out_run[b] = self.out_run[b] + 1 if m in (BOGIE_HOLD, BOGIE_RELEASE) else 0
             out.modes[b] = m
             self.prev_mode[b] = m
             self._track(b, m)
@@ -500,8 +506,9 @@ class FloatAdaptive(FloatCore):
         if exc > 0 or sliding:
             if not over:
                 mode = BOGIE_HOLD
-            elif prev == BOGIE_RELEASE and exc <= lim:
-                mode = BOGIE_HOLD
+            elif exc <= lim and not self.filled[b] and self.steps[b] < p.reapply_hold_ticks:
+                mode = BOGIE_HOLD  # watch a release pulse act, reapply_hold ticks
+                self.steps[b] += 1
             else:
                 mode = BOGIE_RELEASE
             if sliding and exc <= 0 and prev != BOGIE_RELEASE:
@@ -529,10 +536,12 @@ class FloatAdaptive(FloatCore):
         self._near(nxt, aim, self.PRESS_EPS)
         quick = nxt <= aim
         hold = p.reapply_hold_ticks if quick else self.hold_len[b]
-        if self.steps[b] >= hold:
+        self._near(cmax, self.target[b] / 2, ce)
+        room = quick or cmax < self.target[b] / 2
+        if self.steps[b] >= hold and room:
             self.steps[b] = 0
             if not quick:
                 self.hold_len[b] = max(p.reapply_hold_ticks, self.hold_len[b] // 2)
             return BOGIE_FILL
-        self.steps[b] += 1
+        self.steps[b] = min(255, self.steps[b] + 1)
         return BOGIE_HOLD

@@ -135,6 +135,11 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
             faults |= found;
             unusable |= (found & WSP_WHEEL_FAULTY_MASK) >> WSP_WHEEL_FAULTY_SHIFT;
             mode = wsp_modulate(st, b, out->creep, dv_est, lim, active);
+            if (mode == WSP_BOGIE_HOLD && (int32_t)v->out_run[b] >= (int32_t)c->safety_ticks - 1) {
+                /* A break before the safety timer would end the hold: one fill step. */
+                mode = WSP_BOGIE_FILL;
+                v->step_count[b] = 0;
+            }
             bad = (unusable & (3u << a)) ? 1u : 0u;
             if (active != 0u &&
                 wsp_bogie_guard(st, b, mode, bad, mode >= WSP_BOGIE_HOLD ? 1u : 0u) != 0u) {
@@ -264,6 +269,7 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     uint32_t mode;
     uint32_t hold;
     uint32_t quick;
+    uint32_t room;
     int32_t p;
     int64_t slip;
     int64_t aim;
@@ -307,8 +313,10 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     if (exc > 0 || sliding != 0u) {
         if (over == 0u) {
             mode = WSP_BOGIE_HOLD; /* every wheelset over the limit is coming back */
-        } else if (prev == WSP_BOGIE_RELEASE && exc <= lim) {
-            mode = WSP_BOGIE_HOLD; /* a one-tick pulse, then watch it act */
+        } else if (exc <= lim && v->filled[b] == 0 && v->step_count[b] < c->reapply_hold) {
+            /* A one-tick pulse, then watch it act as long as a step takes to. */
+            mode = WSP_BOGIE_HOLD;
+            v->step_count[b] = (uint8_t)(v->step_count[b] + 1u);
         } else {
             mode = WSP_BOGIE_RELEASE;
         }
@@ -359,7 +367,8 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     aim = slip - slip * c->reapply_gap / WSP_Q16_ONE; /* both >= 0 */
     quick = ((int64_t)p + wsp_press_step(c->fill_step, b, p, c->p_seg) <= aim) ? 1u : 0u;
     hold = quick != 0u ? c->reapply_hold : v->hold_len[b];
-    if (v->step_count[b] >= hold) {
+    room = (quick != 0u || cmax < wsp_floor_shr(v->target[b], 1)) ? 1u : 0u;
+    if (v->step_count[b] >= hold && room != 0u) {
         v->step_count[b] = 0;
         if (quick == 0u) {
             uint32_t h = (uint32_t)v->hold_len[b] >> 1;
