@@ -61,13 +61,20 @@ Modulation per bogie, from creep and from each wheelset's speed change against v
   then slow steps, the first ``reapply_hold_near`` HOLD ticks after the runaway and
   each later one after half as many (down to ``reapply_hold``): the adhesion rises as
   the wagon slows, or the rail has come back.  A slow step waits while a wheelset of
-  the bogie creeps at half the target or more: that pressure is at the peak already,
-  and the next step would run it away (the adhesion curve is flat there, so holding
-  loses little).  The modulation ends (plain FILL) when ``p_est`` is back within half
-  a table step of the full application;
+  the bogie creeps at half the target or more above the least-creeping wheelset of the
+  wagon (creep that every wheelset shows is v_est's error, not this bogie's): that
+  pressure is at the peak already, and the next step would run it away (the adhesion
+  curve is flat there, so holding loses little).  The modulation ends (plain FILL)
+  when ``p_est`` is back within half a table step of the full application;
 - a hold never reaches the safety timer (``safety_ticks`` out of fill would inhibit
   the bogie until standstill, its wheels then locking on low rail): on the tick that
   would be the timer's last, the bogie fills for one tick instead (a step);
+- anticipation: when a bogie's wheels run away from the full application, every
+  other bogie still at it releases ``anticipate`` ticks (``prevent``) and then
+  re-applies as after a runaway from the pressure that leaves: the rail that did it
+  lies ahead of them (the next bogie passes the spot 1-3 s later), and from the full
+  application a loaded wheel on degraded rail locks before the cylinder can vent to
+  what the rail takes;
 - not modulating: FILL.  On dry rail without a slide nothing here ever fires.
 The creep target starts at ``target_init`` and finds the adhesion peak itself: under
 the stepped re-application the brake force only grows, so a wheelset that runs away
@@ -266,7 +273,8 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
             )
             faults |= found
             unusable |= (found & WHEEL_FAULTY_MASK) >> WHEEL_FAULTY_SHIFT
-            mode = modulate(st, b, creep, dv_est, lim, active)
+            at_full = 1 if st.mod_active[b] == 0 and st.p_est[b] >= st.p_end else 0
+            mode = anticipate(st, b, modulate(st, b, creep, dv_est, lim, active), at_full)
             if mode == BOGIE_HOLD and st.out_run[b] >= st.safety_ticks - 1:
                 # A break before the safety timer would end the hold: one fill step.
                 mode = BOGIE_FILL
@@ -453,7 +461,17 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     aim = slip - slip * st.reapply_gap // Q16_ONE  # int64 product, both >= 0
     quick = 1 if p + press_step(st.fill_step, b, p, st.p_seg) <= aim else 0
     hold = st.reapply_hold if quick != 0 else st.hold_len[b]
-    room = 1 if quick != 0 or cmax < st.target[b] >> 1 else 0
+    # The lowest creep of the wagon's wheelsets (>= 0): what they all show is v_est's
+    # error (v_est follows wheels that all creep), not this bogie's pressure.
+    low = FAR  # int32 Q16
+    j = 0
+    while j < N_WHEELSETS:
+        if ready[j] != 0 and creep[j] < low:
+            low = creep[j]
+        j += 1
+    if low < 0 or low == FAR:
+        low = 0
+    room = 1 if quick != 0 or cmax - low < st.target[b] >> 1 else 0
     if st.step_count[b] >= hold and room != 0:
         st.step_count[b] = 0
         if quick == 0:
@@ -465,6 +483,33 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     if st.step_count[b] < STEP_MAX:
         st.step_count[b] += 1
     return BOGIE_HOLD
+
+
+def anticipate(st: CoreState, b: int, mode: int, at_full: int) -> int:
+    """Bogie b's state after the anticipation (module doc): ``mode`` as modulate
+    decided it, ``at_full`` 1 if b was at the full application, not modulating, before
+    this tick.  A runaway from the full application arms ``anticipate`` release ticks
+    on every other bogie at the full application; an armed bogie releases them
+    (unless its own wheels decide) and then re-applies as after a runaway."""
+    if mode == BOGIE_RELEASE:
+        st.prevent[b] = 0
+        if at_full != 0:
+            k = 0
+            while k < N_BOGIES:
+                if k != b and st.mod_active[k] == 0 and st.p_est[k] >= st.p_end:
+                    st.prevent[k] = st.anticipate
+                k += 1
+        return mode
+    if st.prevent[b] == 0 or mode == BOGIE_OFF:
+        return mode
+    st.prevent[b] -= 1
+    p = st.p_est[b]
+    # Re-apply around the pressure this release leaves, as after a runaway from it.
+    st.p_slip[b] = p - press_step(st.vent_step, b, p, st.p_seg)
+    st.mod_active[b] = 1
+    st.step_count[b] = 0
+    st.hold_len[b] = st.reapply_hold_near
+    return BOGIE_RELEASE
 
 
 def recovery_creep(st: CoreState, j: int, c: int, dv_est: int, lim: int) -> int:

@@ -142,6 +142,10 @@ class Calibration:
     reapply_gap_pct: float = 10.0
     """%, the quick re-application stops this far below the estimated cylinder pressure
     of the last runaway."""
+    anticipate_release_ticks: int = 2
+    """ticks of release of every other bogie still at the full application when one
+    runs away from it: the rail that stopped one bogie's wheels lies ahead of the
+    others (0: none)."""
     cylinder_full_bar_g: float = 3.6
     """bar gauge, the cylinder pressure of a full application (the distributor's limit;
     paper sec. 2): the source of the core's cylinder-pressure model."""
@@ -201,6 +205,7 @@ _OPTIONAL: tuple[tuple[str, str, str, float, float, str], ...] = (
     ("adaptive", "reapply_hold_ticks", "int", 0, 20, "a whole number of ticks, e.g. 2"),
     ("adaptive", "reapply_hold_near_ticks", "int", 0, 40, "a whole number of ticks, e.g. 8"),
     ("adaptive", "reapply_gap_pct", "float", 0.0, 50.0, "a percentage, e.g. 10.0"),
+    ("adaptive", "anticipate_release_ticks", "int", 0, 10, "a whole number of ticks, e.g. 2"),
     ("adaptive", "cylinder_full_bar_g", "float", 0.5, 10.0, "a gauge pressure in bar, e.g. 3.6"),
     ("adaptive", "cylinder_volume_l", "floats", 1.0, 100.0, "three volumes in litres, e.g. 16.0"),
     ("adaptive", "valve_conductance_dm3_s_bar", "float", 0.5, 100.0, "dm^3/(s bar), e.g. 10.0"),

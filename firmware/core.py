@@ -173,6 +173,7 @@ def _init_adaptive(st: CoreState, cal: Calibration) -> None:
     st.reapply_hold = cal.reapply_hold_ticks
     st.reapply_hold_near = cal.reapply_hold_near_ticks
     st.reapply_gap = to_fixed(cal.reapply_gap_pct / 100.0, q)
+    st.anticipate = cal.anticipate_release_ticks
     _init_pressure_model(st, cal)
     j = 0
     while j < N_WHEELSETS:
@@ -316,6 +317,7 @@ def reset(state: CoreState) -> None:
         st.p_slip[b] = 0
         st.hold_len[b] = 0
         st.filled[b] = 0
+        st.prevent[b] = 0
         b += 1
 
 

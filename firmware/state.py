@@ -117,6 +117,7 @@ _VAR_LISTS = (
     "p_slip",
     "hold_len",
     "filled",
+    "prevent",
 )
 
 
@@ -175,6 +176,8 @@ class CoreVars:
       p_slip[b]       int32  Q16 bar gauge, p_est at the last runaway
       hold_len[b]     uint8  hold ticks before the next slow re-application step
       filled[b]       uint8  a fill tick since the bogie's last release tick
+      prevent[b]      uint8  release ticks still to come because another bogie ran
+                             away from the full application (firmware.adaptive)
     """
 
     __slots__ = _VAR_SCALARS + _VAR_LISTS
@@ -217,6 +220,7 @@ class CoreVars:
         self.p_slip: list[int] = [0] * N_BOGIES
         self.hold_len: list[int] = [0] * N_BOGIES
         self.filled: list[int] = [0] * N_BOGIES
+        self.prevent: list[int] = [0] * N_BOGIES
 
     def copy_from(self, other: CoreVars) -> None:
         """Overwrite this changing state with ``other``'s, in place (lists keep their
@@ -249,6 +253,7 @@ ADAPTIVE_CONSTANTS = (
     "reapply_hold",
     "reapply_hold_near",
     "reapply_gap",
+    "anticipate",
     "p_full",
     "p_seg",
     "p_end",
@@ -305,6 +310,8 @@ class CoreState(CoreVars):
                              spacing of the slow ones
       reapply_hold_near uint8 hold ticks before the first slow step after a runaway
       reapply_gap     int32  Q16 fraction of p_slip below which quick steps stop
+      anticipate      uint8  release ticks of the other bogies at the full application
+                             when one runs away from it
       p_full          int32  Q16 bar gauge, the full application (model source)
       p_seg           int32  Q16 bar, p_full / PRESS_SEGS (table spacing, > 0)
       p_end           int32  Q16 bar gauge, p_est at or above which modulation ends
@@ -371,6 +378,7 @@ class CoreState(CoreVars):
         self.reapply_hold: int = 0
         self.reapply_hold_near: int = 0
         self.reapply_gap: int = 0
+        self.anticipate: int = 0
         self.p_full: int = 0
         self.p_seg: int = 1
         self.p_end: int = 0

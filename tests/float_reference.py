@@ -274,6 +274,7 @@ class AdaptiveParams:
     reapply_hold_ticks: int = 2
     reapply_hold_near_ticks: int = 16
     reapply_gap_pct: float = 10.0
+    anticipate_release_ticks: int = 2
     a_min_modulating_mps2: float = -0.8
     cylinder_full_bar_g: float = 3.6
     cylinder_volume_l: tuple[float, ...] = (16.0, 13.0, 16.0)
@@ -364,6 +365,7 @@ class FloatAdaptive(FloatCore):
         self.target = [self.p.creep_target_init_pct / 100.0] * 3
         self.prev_mode = [BOGIE_FILL] * 3
         self.out_run = [0] * 3  # consecutive ticks out of fill (the safety timer's count)
+        self.prevent = [0] * 3  # anticipated release ticks still to come
         self.near = False  # a comparison lay within EPS of its threshold (tests stop there)
 
     CREEP_EPS = 5e-4  # creep (1 = 100 %): fixed-point creep error is below 2e-4
@@ -420,7 +422,10 @@ class FloatAdaptive(FloatCore):
         margin = (p.learned_margin_pct if learned_margin else p.factor_band_pct) / 100.0
         for b in range(3):
             lim = self.target[b] + margin
-            m = self._modulate(b, out.creep, dv, dv_est, lim, ve >= self.cutoff)
+            at_full = not self.mod[b] and self.p_est[b] >= self.model.full - self.model.seg / 2
+            m = self._anticipate(
+                b, self._modulate(b, out.creep, dv, dv_est, lim, ve >= self.cutoff), at_full
+            )
             safety_ticks = max(1, round(p.safety_timer_s / dt))
             if m == BOGIE_HOLD and self.out_run[b] >= safety_ticks - 1:
                 m, self.steps[b] = BOGIE_FILL, 0  # the break before the safety timer
@@ -429,6 +434,29 @@ class FloatAdaptive(FloatCore):
             self.prev_mode[b] = m
             self._track(b, m)
         return out
+
+    def _anticipate(self, b: int, mode: int, at_full: bool) -> int:
+        """A runaway from the full application arms anticipate_release_ticks release
+        ticks on every other bogie at it; an armed bogie releases them unless its own
+        wheels decide, then re-applies as after a runaway from where they leave it."""
+        m, full_end = self.model, self.model.full - self.model.seg / 2
+        for k in range(3):
+            self._near(self.p_est[k], full_end, self.PRESS_EPS)
+        if mode == BOGIE_RELEASE:
+            self.prevent[b] = 0
+            if at_full:
+                for k in range(3):
+                    if k != b and not self.mod[k] and self.p_est[k] >= full_end:
+                        self.prevent[k] = self.p.anticipate_release_ticks
+            return mode
+        if self.prevent[b] == 0 or mode == BOGIE_OFF:
+            return mode
+        self.prevent[b] -= 1
+        pe = self.p_est[b]
+        self.p_slip[b] = pe - m.step_of(m.vent[b], pe)
+        self.mod[b], self.steps[b] = True, 0
+        self.hold_len[b] = self.p.reapply_hold_near_ticks
+        return BOGIE_RELEASE
 
     def _track(self, b: int, mode: int) -> None:
         """The pressure estimate after a tick of ``mode``."""
@@ -536,8 +564,9 @@ class FloatAdaptive(FloatCore):
         self._near(nxt, aim, self.PRESS_EPS)
         quick = nxt <= aim
         hold = p.reapply_hold_ticks if quick else self.hold_len[b]
-        self._near(cmax, self.target[b] / 2, ce)
-        room = quick or cmax < self.target[b] / 2
+        low = max(0.0, min((creep[j] for j in range(6) if self.ready[j]), default=0.0))
+        self._near(cmax - low, self.target[b] / 2, ce)
+        room = quick or cmax - low < self.target[b] / 2
         if self.steps[b] >= hold and room:
             self.steps[b] = 0
             if not quick:

@@ -131,10 +131,13 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
                 st, b, wsp_recovery_creep(st, a, out->creep[a], dv_est, lim),
                 wsp_recovery_creep(st, a + 1, out->creep[a + 1], dv_est, lim), lim, active);
             uint32_t mode;
+            uint32_t at_full;
             uint32_t bad;
             faults |= found;
             unusable |= (found & WSP_WHEEL_FAULTY_MASK) >> WSP_WHEEL_FAULTY_SHIFT;
-            mode = wsp_modulate(st, b, out->creep, dv_est, lim, active);
+            at_full = (v->mod_active[b] == 0 && v->p_est[b] >= c->p_end) ? 1u : 0u;
+            mode = wsp_anticipate(st, b, wsp_modulate(st, b, out->creep, dv_est, lim, active),
+                                  at_full);
             if (mode == WSP_BOGIE_HOLD && (int32_t)v->out_run[b] >= (int32_t)c->safety_ticks - 1) {
                 /* A break before the safety timer would end the hold: one fill step. */
                 mode = WSP_BOGIE_FILL;
@@ -270,6 +273,7 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     uint32_t hold;
     uint32_t quick;
     uint32_t room;
+    int32_t low;
     int32_t p;
     int64_t slip;
     int64_t aim;
@@ -367,7 +371,18 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     aim = slip - slip * c->reapply_gap / WSP_Q16_ONE; /* both >= 0 */
     quick = ((int64_t)p + wsp_press_step(c->fill_step, b, p, c->p_seg) <= aim) ? 1u : 0u;
     hold = quick != 0u ? c->reapply_hold : v->hold_len[b];
-    room = (quick != 0u || cmax < wsp_floor_shr(v->target[b], 1)) ? 1u : 0u;
+    /* The lowest creep of the wagon's wheelsets (>= 0): what they all show is v_est's
+     * error (v_est follows wheels that all creep), not this bogie's pressure. */
+    low = WSP_AD_FAR;
+    for (j = 0; j < WSP_N_WHEELSETS; j++) {
+        if (v->ready[j] != 0 && creep[j] < low) {
+            low = creep[j];
+        }
+    }
+    if (low < 0 || low == WSP_AD_FAR) {
+        low = 0;
+    }
+    room = (quick != 0u || (int64_t)cmax - low < wsp_floor_shr(v->target[b], 1)) ? 1u : 0u;
     if (v->step_count[b] >= hold && room != 0u) {
         v->step_count[b] = 0;
         if (quick == 0u) {
@@ -383,6 +398,36 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
         v->step_count[b] = (uint8_t)(v->step_count[b] + 1u);
     }
     return WSP_BOGIE_HOLD;
+}
+
+uint32_t wsp_anticipate(wsp_core_state_t *st, int b, uint32_t mode, uint32_t at_full)
+{
+    wsp_core_vars_t *v = &st->v;
+    const wsp_core_consts_t *c = &st->c;
+    int32_t p;
+    int k;
+    if (mode == WSP_BOGIE_RELEASE) {
+        v->prevent[b] = 0;
+        if (at_full != 0u) {
+            for (k = 0; k < WSP_N_BOGIES; k++) {
+                if (k != b && v->mod_active[k] == 0 && v->p_est[k] >= c->p_end) {
+                    v->prevent[k] = c->anticipate;
+                }
+            }
+        }
+        return mode;
+    }
+    if (v->prevent[b] == 0 || mode == WSP_BOGIE_OFF) {
+        return mode;
+    }
+    v->prevent[b] = (uint8_t)(v->prevent[b] - 1u);
+    p = v->p_est[b];
+    /* Re-apply around the pressure this release leaves, as after a runaway from it. */
+    v->p_slip[b] = p - wsp_press_step(c->vent_step, b, p, c->p_seg);
+    v->mod_active[b] = 1;
+    v->step_count[b] = 0;
+    v->hold_len[b] = c->reapply_hold_near;
+    return WSP_BOGIE_RELEASE;
 }
 
 int32_t wsp_recovery_creep(const wsp_core_state_t *st, int j, int32_t c, int32_t dv_est,

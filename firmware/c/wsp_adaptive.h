@@ -27,6 +27,10 @@ uint32_t wsp_learn(wsp_core_state_t *st, int32_t v_est, uint32_t n_fresh, uint32
 uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t dv_est,
                       int32_t lim, uint32_t active);
 
+/* Bogie b's state after the anticipation (adaptive.anticipate): mode as modulate
+ * decided it, at_full 1 if b was at the full application, not modulating. */
+uint32_t wsp_anticipate(wsp_core_state_t *st, int b, uint32_t mode, uint32_t at_full);
+
 /* Wheelset j's creep c as the no-recovery check sees it: at most lim while the wheel
  * re-accelerates faster than reacc_dv (adaptive.recovery_creep). */
 int32_t wsp_recovery_creep(const wsp_core_state_t *st, int j, int32_t c, int32_t dv_est,
