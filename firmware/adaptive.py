@@ -86,8 +86,12 @@ just under the creep at which the wheels start to run away: the peak.
 What it cannot do: it learns nothing while the wagon accelerates or brakes, so a brake
 right after power-up runs on the loaded (or unit) factors with the band allowed for;
 a radius beyond the band is clamped, not corrected; it cannot see a common radius
-error of all six wheelsets (a v_est scale error: bands and cut-off shift by it); and
-its pressure estimate is a model of the valves, not a measurement (above).
+error of all six wheelsets (a v_est scale error: bands and cut-off shift by it); its
+pressure estimate is a model of the valves, not a measurement (above); and the
+anticipation takes a runaway for the rail, so one bogie's slide of its own (a wheel
+defect) costs the others ``anticipate`` release ticks and a slow re-application.  It
+does not know which way the wagon runs, so it releases every other bogie at once,
+also one that has already passed the spot.
 """
 
 from __future__ import annotations

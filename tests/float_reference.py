@@ -332,8 +332,9 @@ class PressureModel:
 class FloatAdaptive(FloatCore):
     """The adaptive logic (firmware/adaptive.py's module text) in float arithmetic, on the
     same reading handling as FloatCore.  Without the safety checks (a fault-free
-    reference): no plausibility judgements, no safety timer.  Written from the module
-    documentation, sharing no code with firmware."""
+    reference): no plausibility judgements, no safety timer; the logic's own fill tick
+    before the timer would end a hold is modelled (it counts the ticks out of fill).
+    Written from the module documentation, sharing no code with firmware."""
 
     def __init__(
         self, radii: tuple[float, ...], ppr: int, p: AdaptiveParams, tick_s: float = 0.1

@@ -346,3 +346,72 @@ def test_closed_loop_degraded_rail_beats_the_papers_logic_on_distance_and_air() 
     assert ad["stopping_distance_m"] <= pa["stopping_distance_m"]
     assert ad["air_consumed_nl"] < pa["air_consumed_nl"]
     assert ad["min_aux_reservoir_bar"] > pa["min_aux_reservoir_bar"]
+
+
+def test_a_hold_is_broken_by_one_fill_tick_before_the_safety_timer() -> None:
+    """A bogie whose wheels creep at the peak holds (no slow step): on the tick that
+    would be the safety timer's last out of fill it fills once instead, so the timer
+    never inhibits the bogie (which would lock its wheels on low rail)."""
+    cal = adaptive_cal()
+    safety_ticks = round(cal.safety_timer_s / cal.tick_period_s)  # 50
+    st = init(cal)
+    v = 20.0
+    speeds = [v * 0.97, v * 0.97, v, v, v, v]  # bogie 0 creeps 3 %, above half the target
+    encs = [
+        EncoderSim(R_CAL, PPR, clock_offset_us=99_991 * j, count_offset=300 * j, v0=speeds[j])
+        for j in range(6)
+    ]
+    inp, out = CoreInputs(), CoreOutputs()
+    modes, faults = [], 0
+    for k in range(3 * safety_ticks + 3):
+        t = 0.097 + k * TICK
+        for j in range(6):
+            encs[j].drive_to(t + TICK, speeds[j])
+        latch_into(encs, inp, [t] * 6)
+        step(st, inp, out)
+        if k == 2:  # modulating at 2 bar after a runaway at 2.2 bar: slow steps only
+            st.mod_active[0] = 1
+            st.p_est[0] = round(2.0 * 65536)
+            st.p_slip[0] = round(2.2 * 65536)
+            st.hold_len[0] = 40
+            st.step_count[0] = 0
+        elif k > 2:
+            modes.append(out.bogie_state[0])
+            faults |= out.faults
+    fills = [i for i, m in enumerate(modes) if m == 1]
+    assert faults & SAFETY_TIMER == 0
+    assert all(m == 2 for i, m in enumerate(modes) if i not in fills)  # HOLD otherwise
+    # out of fill for safety_ticks - 1 ticks, then one fill tick: every safety_ticks.
+    assert fills == [safety_ticks - 1, 2 * safety_ticks - 1, 3 * safety_ticks - 1], fills
+
+
+def test_closed_loop_loaded_drop_from_dry_at_60_kmh_locks_no_wheel_with_anticipation() -> None:
+    """A loaded wagon at 60 km/h runs from dry onto degraded rail at the full
+    application (the matrix's drop@100): from 3.6 bar the cylinders vent to what the
+    degraded rail takes in about a second, longer than a wheel takes to lock.  With the
+    other bogies released as soon as the first one runs away, no wheel locks; without,
+    the last bogie's wheels do."""
+    from firmware.board import Board
+    from hil.matrix.build import build_case
+    from hil.matrix.cases import Case
+    from hil.metrics import compute_metrics
+    from hil.offline import run
+    from hil.paper_controller import AdaptiveController
+
+    case = Case(
+        speed_kmh="60",
+        load="loaded",
+        adhesion="drop@100",
+        radius_spread_pct="0",
+        radius_draw="0",
+        brake="emergency:P",
+        brake_start_s="1",
+        valve_latency_s="0.01",
+    )
+    sc, params = build_case(case, "test")
+    locked = {}
+    for ticks in (0, 2):
+        cal = dataclasses.replace(adaptive_cal(), anticipate_release_ticks=ticks)
+        res = run(params, sc, AdaptiveController(Board(cal)))
+        locked[ticks] = compute_metrics(res.series, 1.0)["locked_time_s"]
+    assert locked[0] > 0.0 and locked[2] == 0.0, locked

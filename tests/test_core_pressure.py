@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from firmware.adaptive import modulate, press_step, track_pressure
+from firmware.adaptive import anticipate, modulate, press_step, track_pressure
 from firmware.calibration import DEFAULT_PATH, load_calibration
 from firmware.core import init
 from firmware.fixed import PRESS_SEGS, Q16_ONE
@@ -176,3 +176,114 @@ def test_a_runaway_records_the_pressure_it_ran_away_at() -> None:
     assert mode == BOGIE_RELEASE
     assert st.p_slip[b] == round(2.5 * BAR) and st.mod_active[b] == 1
     assert st.hold_len[b] == st.reapply_hold_near and st.step_count[b] == 0
+
+
+def _over_limit(st: CoreState, b: int, excess: int) -> tuple[list[int], int]:
+    """Creep with bogie b's first wheelset ``excess`` (Q16) over its limit and no speed
+    change measured (neither sliding nor recovering): the creep list and the limit."""
+    lim = st.target[b] + st.learned_margin
+    creep = [0] * 6
+    creep[2 * b] = lim + excess
+    for j in range(6):
+        st.ready[j] = 1
+        st.fresh[j] = 0
+    return creep, lim
+
+
+def test_a_release_pulse_is_watched_for_reapply_hold_ticks_before_the_next() -> None:
+    for watch in (1, 2, 3):
+        st = core(reapply_hold_ticks=watch)
+        b = 1
+        st.p_est[b] = round(2.5 * BAR)
+        st.filled[b] = 1
+        creep, lim = _over_limit(st, b, 100)  # over the limit, below twice it
+        modes = []
+        for _ in range(3 * (watch + 1)):
+            mode = modulate(st, b, creep, 0, lim, 1)
+            st.prev_mode[b] = mode
+            track_pressure(st, b, mode)
+            modes.append(mode)
+        # One release tick, then `watch` hold ticks, over and over.
+        assert modes == ([BOGIE_RELEASE] + [BOGIE_HOLD] * watch) * 3, (watch, modes)
+
+
+def test_far_over_the_limit_the_release_is_continuous() -> None:
+    st = core(reapply_hold_ticks=2)
+    b = 0
+    st.p_est[b] = round(3.0 * BAR)
+    st.filled[b] = 1
+    creep, lim = _over_limit(st, b, 0)
+    creep[0] = 2 * lim + 1  # more than twice the limit
+    modes = []
+    for _ in range(4):
+        mode = modulate(st, b, creep, 0, lim, 1)
+        st.prev_mode[b] = mode
+        track_pressure(st, b, mode)
+        modes.append(mode)
+    assert modes == [BOGIE_RELEASE] * 4
+
+
+def _slow_step_due(st: CoreState, b: int) -> None:
+    """Bogie b modulating, its next step a slow one (above the aim) and due now."""
+    st.mod_active[b] = 1
+    st.p_slip[b] = round(2.0 * BAR)
+    st.p_est[b] = round(1.95 * BAR)  # 1.95 + a step > 0.9 x 2.0: no quick step
+    st.hold_len[b] = 4
+    st.step_count[b] = 4
+    st.prev_mode[b] = BOGIE_HOLD
+
+
+def test_no_slow_step_while_a_wheelset_creeps_half_the_target_above_the_wagons_lowest() -> None:
+    st = core()
+    b = 0
+    lim = st.target[b] + st.learned_margin
+    half = st.target[b] // 2
+    for j in range(6):
+        st.ready[j] = 1
+        st.fresh[j] = 0
+    # Half the target above the others: that pressure is at the peak, hold it.
+    _slow_step_due(st, b)
+    creep = [0, half, 0, 0, 0, 0]
+    assert modulate(st, b, creep, 0, lim, 1) == BOGIE_HOLD
+    # One LSB less: room for the step.
+    _slow_step_due(st, b)
+    creep = [0, half - 1, 0, 0, 0, 0]
+    assert modulate(st, b, creep, 0, lim, 1) == BOGIE_FILL
+    # The same creep on every wheelset is v_est's error, not this bogie's: step.
+    _slow_step_due(st, b)
+    creep = [half] * 6
+    assert modulate(st, b, creep, 0, lim, 1) == BOGIE_FILL
+
+
+def test_a_runaway_from_the_full_application_arms_the_other_bogies_at_it() -> None:
+    st = core(anticipate_release_ticks=2)
+    cal = load_calibration(DEFAULT_PATH)
+    for b in range(3):
+        st.p_est[b] = st.p_full
+    st.mod_active[2] = 1  # bogie 2 modulates already: not armed
+    assert anticipate(st, 0, BOGIE_RELEASE, 1) == BOGIE_RELEASE
+    assert list(st.prevent) == [0, 2, 0]
+    # Bogie 1 releases twice although its own wheels would fill, then fills.
+    p0 = cal.cylinder_full_bar_g + P_ATM
+    tau = cal.cylinder_volume_l[1] / cal.valve_conductance_dm3_s_bar
+    first_vent = p0 - p0 * math.exp(-cal.tick_period_s / tau)  # choked, as above
+    modes = []
+    for _ in range(3):
+        mode = anticipate(st, 1, BOGIE_FILL, 0)
+        if len(modes) == 0:
+            # It re-applies as after a runaway from the pressure the release leaves.
+            assert abs(st.p_slip[1] / BAR - (3.6 - first_vent)) < 2e-3
+            assert st.mod_active[1] == 1 and st.hold_len[1] == st.reapply_hold_near
+        track_pressure(st, 1, mode)
+        modes.append(mode)
+    assert modes == [BOGIE_RELEASE, BOGIE_RELEASE, BOGIE_FILL]
+    # A runaway from below the full application arms nobody; its own release disarms.
+    st.prevent[2] = 1
+    assert anticipate(st, 2, BOGIE_RELEASE, 0) == BOGIE_RELEASE
+    assert list(st.prevent) == [0, 0, 0]
+    # No anticipation with 0 ticks.
+    st = core(anticipate_release_ticks=0)
+    for b in range(3):
+        st.p_est[b] = st.p_full
+    anticipate(st, 0, BOGIE_RELEASE, 1)
+    assert anticipate(st, 1, BOGIE_FILL, 0) == BOGIE_FILL
