@@ -52,16 +52,30 @@ Modulation per bogie, from creep and from each wheelset's speed change against v
   away, even below the limit); the first such tick after a fill records ``p_slip``,
   the pressure estimate the wheel could not take;
 - but HOLD (NO=1, NC=0) instead when a wheelset re-accelerates faster than
-  ``reacc_dv`` (it is recovering: venting more wastes air), or on the tick after a
-  release unless the creep is above twice the limit (release comes in one-tick
-  pulses, each watched before the next);
+  ``reacc_dv`` (it is recovering: venting more wastes air), or for ``reapply_hold``
+  ticks after a release unless the creep is above twice the limit (release comes in
+  one-tick pulses, each watched for as long as the valves and the cylinder take to
+  pass a pressure step on to the wheels, about two ticks, before the next);
 - below the limit while modulating, re-application in steps of one FILL tick: every
   ``reapply_hold`` + 1 ticks while the next step keeps ``p_est`` at or below
   ``p_slip`` less ``reapply_gap`` of it (back quickly to just below the runaway),
   then slow steps, the first ``reapply_hold_near`` HOLD ticks after the runaway and
   each later one after half as many (down to ``reapply_hold``): the adhesion rises as
-  the wagon slows, or the rail has come back; the modulation ends (plain FILL) when
-  ``p_est`` is back within half a table step of the full application;
+  the wagon slows, or the rail has come back.  A slow step waits while a wheelset of
+  the bogie creeps at half the target or more above the least-creeping wheelset of the
+  wagon (creep that every wheelset shows is v_est's error, not this bogie's): that
+  pressure is at the peak already, and the next step would run it away (the adhesion
+  curve is flat there, so holding loses little).  The modulation ends (plain FILL)
+  when ``p_est`` is back within half a table step of the full application;
+- a hold never reaches the safety timer (``safety_ticks`` out of fill would inhibit
+  the bogie until standstill, its wheels then locking on low rail): on the tick that
+  would be the timer's last, the bogie fills for one tick instead (a step);
+- anticipation: when a bogie's wheels run away from the full application, every
+  other bogie still at it releases ``anticipate`` ticks (``prevent``) and then
+  re-applies as after a runaway from the pressure that leaves: the rail that did it
+  lies ahead of them (the next bogie passes the spot 1-3 s later), and from the full
+  application a loaded wheel on degraded rail locks before the cylinder can vent to
+  what the rail takes;
 - not modulating: FILL.  On dry rail without a slide nothing here ever fires.
 The creep target starts at ``target_init`` and finds the adhesion peak itself: under
 the stepped re-application the brake force only grows, so a wheelset that runs away
@@ -73,8 +87,12 @@ just under the creep at which the wheels start to run away: the peak.
 What it cannot do: it learns nothing while the wagon accelerates or brakes, so a brake
 right after power-up runs on the loaded (or unit) factors with the band allowed for;
 a radius beyond the band is clamped, not corrected; it cannot see a common radius
-error of all six wheelsets (a v_est scale error: bands and cut-off shift by it); and
-its pressure estimate is a model of the valves, not a measurement (above).
+error of all six wheelsets (a v_est scale error: bands and cut-off shift by it); its
+pressure estimate is a model of the valves, not a measurement (above); and the
+anticipation takes a runaway for the rail, so one bogie's slide of its own (a wheel
+defect) costs the others ``anticipate`` release ticks and a slow re-application.  It
+does not know which way the wagon runs, so it releases every other bogie at once,
+also one that has already passed the spot.
 """
 
 from __future__ import annotations
@@ -193,7 +211,12 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
             )
             faults |= found
             unusable |= (found & WHEEL_FAULTY_MASK) >> WHEEL_FAULTY_SHIFT
-            mode = modulate(st, b, creep, dv_est, lim, active)
+            at_full = 1 if st.mod_active[b] == 0 and st.p_est[b] >= st.p_end else 0
+            mode = anticipate(st, b, modulate(st, b, creep, dv_est, lim, active), at_full)
+            if mode == BOGIE_HOLD and st.out_run[b] >= st.safety_ticks - 1:
+                # A break before the safety timer would end the hold: one fill step.
+                mode = BOGIE_FILL
+                st.step_count[b] = 0
             bad = 1 if unusable & (3 << a) else 0
             if active != 0 and bogie_guard(st, b, mode, bad, 1 if mode >= BOGIE_HOLD else 0):
                 mode = BOGIE_OFF
@@ -335,8 +358,10 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     if exc > 0 or sliding != 0:
         if over == 0:
             mode = BOGIE_HOLD  # every wheelset over the limit is coming back
-        elif prev == BOGIE_RELEASE and exc <= lim:
-            mode = BOGIE_HOLD  # a one-tick pulse, then watch it act
+        elif exc <= lim and st.filled[b] == 0 and st.step_count[b] < st.reapply_hold:
+            # A one-tick pulse, then watch it act as long as a step takes to.
+            mode = BOGIE_HOLD
+            st.step_count[b] += 1
         else:
             mode = BOGIE_RELEASE
         if sliding != 0 and exc <= 0 and prev != BOGIE_RELEASE:
@@ -374,7 +399,18 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     aim = slip - slip * st.reapply_gap // Q16_ONE  # int64 product, both >= 0
     quick = 1 if p + press_step(st.fill_step, b, p, st.p_seg) <= aim else 0
     hold = st.reapply_hold if quick != 0 else st.hold_len[b]
-    if st.step_count[b] >= hold:
+    # The lowest creep of the wagon's wheelsets (>= 0): what they all show is v_est's
+    # error (v_est follows wheels that all creep), not this bogie's pressure.
+    low = FAR  # int32 Q16
+    j = 0
+    while j < N_WHEELSETS:
+        if ready[j] != 0 and creep[j] < low:
+            low = creep[j]
+        j += 1
+    if low < 0 or low == FAR:
+        low = 0
+    room = 1 if quick != 0 or cmax - low < st.target[b] >> 1 else 0
+    if st.step_count[b] >= hold and room != 0:
         st.step_count[b] = 0
         if quick == 0:
             h = st.hold_len[b] >> 1
@@ -385,6 +421,33 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     if st.step_count[b] < STEP_MAX:
         st.step_count[b] += 1
     return BOGIE_HOLD
+
+
+def anticipate(st: CoreState, b: int, mode: int, at_full: int) -> int:
+    """Bogie b's state after the anticipation (module doc): ``mode`` as modulate
+    decided it, ``at_full`` 1 if b was at the full application, not modulating, before
+    this tick.  A runaway from the full application arms ``anticipate`` release ticks
+    on every other bogie at the full application; an armed bogie releases them
+    (unless its own wheels decide) and then re-applies as after a runaway."""
+    if mode == BOGIE_RELEASE:
+        st.prevent[b] = 0
+        if at_full != 0:
+            k = 0
+            while k < N_BOGIES:
+                if k != b and st.mod_active[k] == 0 and st.p_est[k] >= st.p_end:
+                    st.prevent[k] = st.anticipate
+                k += 1
+        return mode
+    if st.prevent[b] == 0 or mode == BOGIE_OFF:
+        return mode
+    st.prevent[b] -= 1
+    p = st.p_est[b]
+    # Re-apply around the pressure this release leaves, as after a runaway from it.
+    st.p_slip[b] = p - press_step(st.vent_step, b, p, st.p_seg)
+    st.mod_active[b] = 1
+    st.step_count[b] = 0
+    st.hold_len[b] = st.reapply_hold_near
+    return BOGIE_RELEASE
 
 
 def recovery_creep(st: CoreState, j: int, c: int, dv_est: int, lim: int) -> int:

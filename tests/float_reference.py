@@ -274,11 +274,13 @@ class AdaptiveParams:
     reapply_hold_ticks: int = 2
     reapply_hold_near_ticks: int = 16
     reapply_gap_pct: float = 10.0
+    anticipate_release_ticks: int = 2
     a_min_modulating_mps2: float = -0.8
     cylinder_full_bar_g: float = 3.6
     cylinder_volume_l: tuple[float, ...] = (16.0, 13.0, 16.0)
     valve_conductance_dm3_s_bar: float = 10.0
     valve_critical_ratio: float = 0.3
+    safety_timer_s: float = 5.0
 
 
 P_ATM_BAR = 1.01325  # the standard atmosphere the NC valve vents to, bar absolute
@@ -330,8 +332,9 @@ class PressureModel:
 class FloatAdaptive(FloatCore):
     """The adaptive logic (firmware/adaptive.py's module text) in float arithmetic, on the
     same reading handling as FloatCore.  Without the safety checks (a fault-free
-    reference): no plausibility judgements, no safety timer.  Written from the module
-    documentation, sharing no code with firmware."""
+    reference): no plausibility judgements, no safety timer; the logic's own fill tick
+    before the timer would end a hold is modelled (it counts the ticks out of fill).
+    Written from the module documentation, sharing no code with firmware."""
 
     def __init__(
         self, radii: tuple[float, ...], ppr: int, p: AdaptiveParams, tick_s: float = 0.1
@@ -362,6 +365,8 @@ class FloatAdaptive(FloatCore):
         self.filled = [False] * 3
         self.target = [self.p.creep_target_init_pct / 100.0] * 3
         self.prev_mode = [BOGIE_FILL] * 3
+        self.out_run = [0] * 3  # consecutive ticks out of fill (the safety timer's count)
+        self.prevent = [0] * 3  # anticipated release ticks still to come
         self.near = False  # a comparison lay within EPS of its threshold (tests stop there)
 
     CREEP_EPS = 5e-4  # creep (1 = 100 %): fixed-point creep error is below 2e-4
@@ -418,11 +423,41 @@ class FloatAdaptive(FloatCore):
         margin = (p.learned_margin_pct if learned_margin else p.factor_band_pct) / 100.0
         for b in range(3):
             lim = self.target[b] + margin
-            m = self._modulate(b, out.creep, dv, dv_est, lim, ve >= self.cutoff)
+            at_full = not self.mod[b] and self.p_est[b] >= self.model.full - self.model.seg / 2
+            m = self._anticipate(
+                b, self._modulate(b, out.creep, dv, dv_est, lim, ve >= self.cutoff), at_full
+            )
+            safety_ticks = max(1, round(p.safety_timer_s / dt))
+            if m == BOGIE_HOLD and self.out_run[b] >= safety_ticks - 1:
+                m, self.steps[b] = BOGIE_FILL, 0  # the break before the safety timer
+            self.out_run[b] = self.out_run[b] + 1 if m in (BOGIE_HOLD, BOGIE_RELEASE) else 0
             out.modes[b] = m
             self.prev_mode[b] = m
             self._track(b, m)
         return out
+
+    def _anticipate(self, b: int, mode: int, at_full: bool) -> int:
+        """A runaway from the full application arms anticipate_release_ticks release
+        ticks on every other bogie at it; an armed bogie releases them unless its own
+        wheels decide, then re-applies as after a runaway from where they leave it."""
+        m, full_end = self.model, self.model.full - self.model.seg / 2
+        for k in range(3):
+            self._near(self.p_est[k], full_end, self.PRESS_EPS)
+        if mode == BOGIE_RELEASE:
+            self.prevent[b] = 0
+            if at_full:
+                for k in range(3):
+                    if k != b and not self.mod[k] and self.p_est[k] >= full_end:
+                        self.prevent[k] = self.p.anticipate_release_ticks
+            return mode
+        if self.prevent[b] == 0 or mode == BOGIE_OFF:
+            return mode
+        self.prevent[b] -= 1
+        pe = self.p_est[b]
+        self.p_slip[b] = pe - m.step_of(m.vent[b], pe)
+        self.mod[b], self.steps[b] = True, 0
+        self.hold_len[b] = self.p.reapply_hold_near_ticks
+        return BOGIE_RELEASE
 
     def _track(self, b: int, mode: int) -> None:
         """The pressure estimate after a tick of ``mode``."""
@@ -500,8 +535,9 @@ class FloatAdaptive(FloatCore):
         if exc > 0 or sliding:
             if not over:
                 mode = BOGIE_HOLD
-            elif prev == BOGIE_RELEASE and exc <= lim:
-                mode = BOGIE_HOLD
+            elif exc <= lim and not self.filled[b] and self.steps[b] < p.reapply_hold_ticks:
+                mode = BOGIE_HOLD  # watch a release pulse act, reapply_hold ticks
+                self.steps[b] += 1
             else:
                 mode = BOGIE_RELEASE
             if sliding and exc <= 0 and prev != BOGIE_RELEASE:
@@ -529,10 +565,13 @@ class FloatAdaptive(FloatCore):
         self._near(nxt, aim, self.PRESS_EPS)
         quick = nxt <= aim
         hold = p.reapply_hold_ticks if quick else self.hold_len[b]
-        if self.steps[b] >= hold:
+        low = max(0.0, min((creep[j] for j in range(6) if self.ready[j]), default=0.0))
+        self._near(cmax - low, self.target[b] / 2, ce)
+        room = quick or cmax - low < self.target[b] / 2
+        if self.steps[b] >= hold and room:
             self.steps[b] = 0
             if not quick:
                 self.hold_len[b] = max(p.reapply_hold_ticks, self.hold_len[b] // 2)
             return BOGIE_FILL
-        self.steps[b] += 1
+        self.steps[b] = min(255, self.steps[b] + 1)
         return BOGIE_HOLD
