@@ -223,6 +223,22 @@ def speed_of(
     return v * (1.0 - slip)
 
 
+Q16_MPS = 2.0**-16
+"""One least significant bit of the core's speeds (Q16.16 m/s)."""
+
+
+def creep_tolerance(v_est_mps: float) -> float:
+    """How far the core's creep may lie from the float reference's at ``v_est_mps``.
+
+    2e-4 of arithmetic (Q16 creep, truncating divisions), 1e-3 more below 1 m/s (a few
+    pulses per tick), and the speeds' quantisation seen through creep = 1 - v / v_est:
+    the core's wheel speed and v_est each lie within 2 LSB of Q16 of the float ones
+    (the truncated edge-timing division, the factor product, the extrapolation), which
+    moves the creep by (2 + 2) LSB / v_est: 1e-4 at 0.6 m/s, 3.6e-3 at 0.017 m/s,
+    where only the standstill end of a run is."""
+    return 2e-4 + 1e-3 * (v_est_mps < 1.0) + 4 * Q16_MPS / max(v_est_mps, Q16_MPS)
+
+
 @given(braking_runs())
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 def test_fixed_point_decisions_follow_the_float_reference(
@@ -249,7 +265,7 @@ def test_fixed_point_decisions_follow_the_float_reference(
         f = ref.step(inp.pulse_count, inp.edge_time_us, inp.sample_time_us, inp.valid)
         assert abs(out.v_est / 65536.0 - f.v_est) < 2e-3, k
         for j in range(6):
-            assert abs(out.creep[j] / 65536.0 - f.creep[j]) < 2e-4 + 1e-3 * (f.v_est < 1.0), (k, j)
+            assert abs(out.creep[j] / 65536.0 - f.creep[j]) < creep_tolerance(f.v_est), (k, j)
         if ref.near:
             break  # a comparison within its error of a threshold: the two may part here
         if out.faults & (WHEEL_FAULTY_MASK | SAFETY_TIMER):
