@@ -77,6 +77,17 @@ Modulation per bogie, from creep and from each wheelset's speed change against v
   application a loaded wheel on degraded rail locks before the cylinder can vent to
   what the rail takes;
 - not modulating: FILL.  On dry rail without a slide nothing here ever fires.
+Missing readings.  A bogie with a wheelset left out on a tick is passive (OFF, the
+brake applies; firmware.safety), except while it modulates when the wheelset's reading
+is only missing (not judged faulty) and its last speed is still held (firmware.
+wheel_speed: at most ``max_gap_ticks``, 0.8 s): the bogie then holds (``awaited``),
+its modulation left as it was (step_count counts the tick as a hold tick).  Filling
+a modulating bogie at each lost frame would re-apply it by a whole fill tick each
+time, and with frames lost at random (a bus at 20 % loss leaves one of a bogie's two
+readings out on a third of the ticks) its wheels lock; holding neither vents nor fills
+on a reading the bogie does not have.  The safety timer still counts these ticks out
+of fill (and the hold's fill tick before it applies); a faulty wheelset, or one
+missing longer than its speed is held, still makes its bogie passive.
 The creep target starts at ``target_init`` and finds the adhesion peak itself: under
 the stepped re-application the brake force only grows, so a wheelset that runs away
 (the deceleration rule) at creep c has passed the peak: the target drops to c (not
@@ -211,13 +222,20 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
             )
             faults |= found
             unusable |= (found & WHEEL_FAULTY_MASK) >> WHEEL_FAULTY_SHIFT
-            at_full = 1 if st.mod_active[b] == 0 and st.p_est[b] >= st.p_end else 0
-            mode = anticipate(st, b, modulate(st, b, creep, dv_est, lim, active), at_full)
+            bad = 1 if unusable & (3 << a) else 0
+            if bad != 0 and active != 0 and awaited(st, b, unusable) != 0:
+                # A reading missing while the bogie modulates: hold until it is back.
+                bad = 0
+                mode = BOGIE_HOLD
+                if st.step_count[b] < STEP_MAX:
+                    st.step_count[b] += 1
+            else:
+                at_full = 1 if st.mod_active[b] == 0 and st.p_est[b] >= st.p_end else 0
+                mode = anticipate(st, b, modulate(st, b, creep, dv_est, lim, active), at_full)
             if mode == BOGIE_HOLD and st.out_run[b] >= st.safety_ticks - 1:
                 # A break before the safety timer would end the hold: one fill step.
                 mode = BOGIE_FILL
                 st.step_count[b] = 0
-            bad = 1 if unusable & (3 << a) else 0
             if active != 0 and bogie_guard(st, b, mode, bad, 1 if mode >= BOGIE_HOLD else 0):
                 mode = BOGIE_OFF
                 st.mod_active[b] = 0
@@ -230,6 +248,21 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
             b += 1
 
     finish(st, out, faults, v_est, viol_before, amin)
+
+
+def awaited(st: CoreState, b: int, unusable: int) -> int:
+    """1 if bogie b modulates and each of its wheelsets unusable this tick (bit j of
+    ``unusable``) is only missing: not judged faulty, its last speed still held
+    (``ready``, at most ``max_gap_ticks`` ticks old).  Such a bogie holds instead of
+    going passive (module doc, "Missing readings")."""
+    if st.mod_active[b] == 0:
+        return 0
+    j = 2 * b
+    while j < 2 * b + 2:
+        if unusable >> j & 1 and (st.faulty[j] != 0 or st.ready[j] == 0):
+            return 0
+        j += 1
+    return 1
 
 
 def learn(st: CoreState, v_est: int, n_fresh: int, unusable: int) -> int:

@@ -10,6 +10,7 @@ learning target mean_k(raw_k) / raw_j is (R_j / R_cal) * mean_k(R_cal / R_k).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 from float_reference import AdaptiveParams, EncoderSim, FloatAdaptive, latch_into
 from hypothesis import HealthCheck, assume, given, settings
@@ -431,3 +432,136 @@ def test_closed_loop_loaded_drop_from_dry_at_60_kmh_locks_no_wheel_with_anticipa
         res = run(params, sc, AdaptiveController(Board(cal)))
         locked[ticks] = compute_metrics(res.series, 1.0)["locked_time_s"]
     assert locked[0] > 0.0 and locked[2] == 0.0, locked
+
+
+# --- missing readings ----------------------------------------------------------------------------
+
+MAX_GAP_TICKS = (2**20 - 2 * 100_000) // 100_000
+"""8: the ticks a wheelset's last speed is held for without a reading (the 20-bit
+encoder clock spans 1.048576 s, less two 0.1 s ticks of margin: firmware.wheel_speed)."""
+
+
+def _steady(
+    speeds: list[float],
+    ticks: int,
+    setup: dict[str, float],
+    missing: Callable[[int, int], bool] = lambda k, j: False,
+    stale: Callable[[int, int], bool] = lambda k, j: False,
+) -> tuple[list[tuple[int, int, int]], list[int], list[int], int]:
+    """A wagon at steady wheel speeds ``speeds`` (m/s); after tick 2 bogie 0 is set to
+    modulate (``setup``: p_est / p_slip bar, hold_len, step_count).  ``missing(k, j)``
+    drops wheelset j's reading on tick k (valid 0); ``stale(k, j)`` hands it the
+    previous tick's reading again (valid 1).  Returns, per tick after the set-up,
+    bogie 0's (state, no, nc), its p_est and mod_active, and the faults seen."""
+    st = init(adaptive_cal())
+    encs = [
+        EncoderSim(R_CAL, PPR, clock_offset_us=99_991 * j, count_offset=300 * j, v0=speeds[j])
+        for j in range(6)
+    ]
+    inp, out = CoreInputs(), CoreOutputs()
+    prev = (list(inp.pulse_count), list(inp.edge_time_us), list(inp.sample_time_us))
+    got, p_est, mod, faults = [], [], [], 0
+    for k in range(ticks):
+        t = 0.097 + k * TICK
+        for j in range(6):
+            encs[j].drive_to(t + TICK, speeds[j])
+        latch_into(encs, inp, [t] * 6)
+        now = (list(inp.pulse_count), list(inp.edge_time_us), list(inp.sample_time_us))
+        for j in range(6):
+            if missing(k, j):
+                inp.valid[j] = 0
+            elif stale(k, j):
+                inp.pulse_count[j], inp.edge_time_us[j] = prev[0][j], prev[1][j]
+                inp.sample_time_us[j] = prev[2][j]
+        prev = now
+        step(st, inp, out)
+        if k == 2:
+            st.mod_active[0] = 1
+            st.p_est[0] = round(setup["p_est"] * 65536)
+            st.p_slip[0] = round(setup["p_slip"] * 65536)
+            st.hold_len[0] = int(setup["hold_len"])
+            st.step_count[0] = int(setup["step_count"])
+        elif k > 2:
+            got.append((out.bogie_state[0], out.no_cmd[0], out.nc_cmd[0]))
+            p_est.append(st.p_est[0])
+            mod.append(st.mod_active[0])
+            faults |= out.faults
+    return got, p_est, mod, faults
+
+
+HOLD = (2, 1, 0)  # bogie state HOLD, NO energised, NC not
+FILL = (1, 0, 0)
+OFF = (0, 0, 0)  # passive: valves de-energised, the brake applies as without WSP
+QUICK = {"p_est": 1.0, "p_slip": 3.0, "hold_len": 16, "step_count": 0}
+"""Quick re-application: 1.0 bar after a runaway at 3.0 bar, far below 0.9 x 3.0 bar,
+so one fill tick after every reapply_hold = 2 hold ticks."""
+
+
+def test_a_missing_reading_while_modulating_holds_for_at_most_max_gap_ticks() -> None:
+    """Bogie 0 re-applies quickly (hold, hold, fill, ...).  From the 7th tick after the
+    set-up its wheelset 0 gives no reading: the bogie holds (the pressure estimate
+    stays) for MAX_GAP_TICKS ticks while the last speed is held, then, the speed
+    forgotten, goes passive (OFF) and stops modulating, as with any unusable wheelset."""
+    assert MAX_GAP_TICKS == 8
+    gap_from = 3 + 1 + 6  # tick index of the first missing reading (set-up at tick 2)
+    got, p_est, mod, faults = _steady(
+        [20.0] * 6,
+        gap_from + MAX_GAP_TICKS + 4,
+        QUICK,
+        missing=lambda k, j: j == 0 and k >= gap_from,
+    )
+    n_before = gap_from - 3
+    assert got[:n_before] == [HOLD, HOLD, FILL, HOLD, HOLD, FILL, HOLD]
+    assert got[n_before : n_before + MAX_GAP_TICKS] == [HOLD] * MAX_GAP_TICKS
+    assert len(set(p_est[n_before - 1 : n_before + MAX_GAP_TICKS])) == 1
+    assert got[n_before + MAX_GAP_TICKS :] == [OFF] * 4
+    assert mod[n_before + MAX_GAP_TICKS] == 0
+    assert faults & WHEEL_FAULTY_MASK == 0
+
+
+def test_readings_missing_on_every_other_tick_never_reach_the_safety_timer() -> None:
+    """Bogie 0 holds at the peak (it creeps 3 %, above half the 4 % target: no slow
+    step), and its wheelset 1 gives no reading on every other tick: each missing tick is
+    a hold too, so the bogie is out of fill but for one fill tick before the safety
+    timer's last, exactly as without the losses (test above)."""
+    cal = adaptive_cal()
+    safety_ticks = round(cal.safety_timer_s / cal.tick_period_s)  # 50
+    v = 20.0
+    got, _, _, faults = _steady(
+        [v * 0.97, v * 0.97, v, v, v, v],
+        3 * safety_ticks + 3,
+        {"p_est": 2.0, "p_slip": 2.2, "hold_len": 40, "step_count": 0},
+        missing=lambda k, j: j == 1 and k > 3 and k % 2 == 0,
+    )
+    fills = [i for i, g in enumerate(got) if g == FILL]
+    assert faults & SAFETY_TIMER == 0
+    assert all(g == HOLD for i, g in enumerate(got) if i not in fills)
+    assert fills == [safety_ticks - 1, 2 * safety_ticks - 1, 3 * safety_ticks - 1], fills
+
+
+def test_a_missing_reading_while_not_modulating_leaves_the_bogie_in_fill() -> None:
+    """At the full application (not modulating) a missing reading makes the bogie
+    passive: OFF, both valves de-energised, as a FILL tick commands them."""
+    setup = {"p_est": 3.6, "p_slip": 3.6, "hold_len": 16, "step_count": 0}
+    got, _, mod, faults = _steady(
+        [20.0] * 6, 12, setup, missing=lambda k, j: j == 0 and k in (6, 7, 9)
+    )
+    # Tick 3 finds p_est at the full application: the modulation ends, plain FILL.
+    assert mod[0] == 0
+    assert got == [FILL, FILL, FILL, OFF, OFF, FILL, OFF, FILL, FILL]
+    assert faults & WHEEL_FAULTY_MASK == 0
+
+
+def test_a_faulty_wheelset_makes_its_modulating_bogie_passive() -> None:
+    """Wheelset 0 hands in the same latch again on one tick (stale: judged faulty,
+    latched until standstill): the modulating bogie goes passive at once and stays so;
+    a missing reading is not faulty, a stale one is."""
+    gap_from = 3 + 1 + 6
+    got, _, mod, faults = _steady(
+        [20.0] * 6, gap_from + 5, QUICK, stale=lambda k, j: j == 0 and k == gap_from
+    )
+    n_before = gap_from - 3
+    assert got[:n_before] == [HOLD, HOLD, FILL, HOLD, HOLD, FILL, HOLD]
+    assert got[n_before:] == [OFF] * 5
+    assert mod[n_before] == 0
+    assert faults & WHEEL_FAULTY_MASK != 0

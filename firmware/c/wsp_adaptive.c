@@ -8,6 +8,23 @@
 #include "wsp_tick_end.h"
 #include "wsp_tick_start.h"
 
+/* 1 if bogie b modulates and each of its wheelsets unusable this tick (bit j of
+ * unusable) is only missing: not faulty, its last speed still held (adaptive.awaited). */
+static uint32_t wsp_awaited(const wsp_core_state_t *st, int b, uint32_t unusable)
+{
+    const wsp_core_vars_t *v = &st->v;
+    int j;
+    if (v->mod_active[b] == 0) {
+        return 0;
+    }
+    for (j = 2 * b; j < 2 * b + 2; j++) {
+        if (((unusable >> j) & 1u) != 0u && (v->faulty[j] != 0 || v->ready[j] == 0)) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
 void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
                        wsp_core_outputs_t *out)
 {
@@ -79,15 +96,24 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
             uint32_t bad;
             faults |= found;
             unusable |= (found & WSP_WHEEL_FAULTY_MASK) >> WSP_WHEEL_FAULTY_SHIFT;
-            at_full = (v->mod_active[b] == 0 && v->p_est[b] >= c->p_end) ? 1u : 0u;
-            mode = wsp_anticipate(st, b, wsp_modulate(st, b, out->creep, dv_est, lim, active),
-                                  at_full);
+            bad = (unusable & (3u << a)) ? 1u : 0u;
+            if (bad != 0u && active != 0u && wsp_awaited(st, b, unusable) != 0u) {
+                /* A reading missing while the bogie modulates: hold until it is back. */
+                bad = 0;
+                mode = WSP_BOGIE_HOLD;
+                if (v->step_count[b] < WSP_AD_STEP_MAX) {
+                    v->step_count[b] = (uint8_t)(v->step_count[b] + 1u);
+                }
+            } else {
+                at_full = (v->mod_active[b] == 0 && v->p_est[b] >= c->p_end) ? 1u : 0u;
+                mode = wsp_anticipate(
+                    st, b, wsp_modulate(st, b, out->creep, dv_est, lim, active), at_full);
+            }
             if (mode == WSP_BOGIE_HOLD && (int32_t)v->out_run[b] >= (int32_t)c->safety_ticks - 1) {
                 /* A break before the safety timer would end the hold: one fill step. */
                 mode = WSP_BOGIE_FILL;
                 v->step_count[b] = 0;
             }
-            bad = (unusable & (3u << a)) ? 1u : 0u;
             if (active != 0u &&
                 wsp_bogie_guard(st, b, mode, bad, mode >= WSP_BOGIE_HOLD ? 1u : 0u) != 0u) {
                 mode = WSP_BOGIE_OFF;
