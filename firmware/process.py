@@ -275,12 +275,10 @@ class FirmwareNode:
         its socket, some from before the deadline and some after: without this the tick
         would see some wheelsets' latest sample and others' older one, or readings newer
         than its deadline. The host C firmware does the same (firmware/c/linux)."""
-        held = self._held
-        if held is not None:
-            if held.timestamp > deadline_wall_s:
+        if self._held is not None:
+            if self._held.timestamp > deadline_wall_s:
                 return
-            self._held = None
-            self.handle(held)
+            self._take_held()
         for _ in range(DRAIN_MAX):
             msg = self._recv(0.0)
             if msg is None or self.stop:
@@ -289,6 +287,12 @@ class FirmwareNode:
                 self._held = msg
                 return
             self.handle(msg)
+
+    def _take_held(self) -> None:
+        """Handle the frame `drain` held back, if any."""
+        if self._held is not None:
+            held, self._held = self._held, None
+            self.handle(held)
 
     def run_lockstep(self) -> None:
         while not self.stop:
@@ -316,9 +320,7 @@ class FirmwareNode:
                 left = deadline - now
                 msg = self._recv(min(left - SPIN_S, 0.1) if left > SPIN_S else 0.0)
                 if msg is not None:
-                    if self._held is not None:  # received after the last deadline
-                        self.handle(self._held)
-                        self._held = None
+                    self._take_held()  # received after the last deadline, so first
                     self.handle(msg)
                 continue
             jitter_us.append((now - deadline) * 1e6)
