@@ -3,6 +3,7 @@ Python and C firmware tests. Not a test module itself (no test_ prefix)."""
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -31,11 +32,19 @@ def edge_timing_creep_speed_mps() -> float:
 
 def assert_no_release_above_edge_timing_speed(trace_path: Path) -> None:
     """Dry rail: the paper's logic takes no bogie out of fill, except below
-    ``edge_timing_creep_speed_mps`` (v_est of the same tick, WspStatus)."""
+    ``edge_timing_creep_speed_mps`` (v_est of the same tick, WspStatus). A failure
+    names the plant's valve-driver fallbacks of the run (plant_stats.json beside the
+    trace): a starved plant (a loaded machine) shows there."""
     v_floor = edge_timing_creep_speed_mps()
+    stats_path = trace_path.parent / "plant_stats.json"
+    plant = json.loads(stats_path.read_text()) if stats_path.exists() else {}
+    fallbacks = plant.get("fallback_times_s", "no plant_stats.json")
     assert 0.8 < v_floor < 1.4  # 3-5 km/h: the bound is about the cut-off, not the stop
     trace = read_trace(trace_path)
     v_est_at = {s.tick: s.v_est for s in trace.status}
     for vc in trace.valve_commands:
         if vc.no != (0, 0, 0) or vc.nc != (0, 0, 0):
-            assert v_est_at[vc.tick] < v_floor, (vc, v_est_at[vc.tick])
+            assert v_est_at[vc.tick] < v_floor, (
+                f"tick {vc.tick}: NO {vc.no} NC {vc.nc} at v_est {v_est_at[vc.tick]:.3f} m/s, "
+                f"at or above {v_floor:.3f} m/s; plant fallbacks at [s]: {fallbacks}"
+            )
