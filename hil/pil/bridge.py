@@ -138,8 +138,10 @@ class Bridge:
 
     def stop_down(self) -> None:
         self._stop_down.set()
-        self._down.join(2.0)
+        if self._down.is_alive():
+            self._down.join(2.0)
 
     def stop_up(self) -> None:
         self._stop_up.set()
-        self._up.join(2.0)
+        if self._up.is_alive():
+            self._up.join(2.0)

@@ -48,6 +48,11 @@ from hil.pil.uml import GuestBoard, guest_board
 BITRATE = 500000  # the adapter's bitrate command (S6); the link itself is the UART
 SERIAL_TIMEOUT_S = 0.05  # pyserial's read timeout under python-can's slcan reads
 ANSWER_TIMEOUT_S = 10.0  # the board's first answer (QEMU start included)
+COUNTERS_TIMEOUT_S = 2.0  # the board's whole counters answer, per request
+CLOSE_ANSWER_S = 2.0  # the board's ValveCommand after slcan C
+# The whole closing sequence; below hil.hil_run's 10 s grace between SIGTERM and kill,
+# so the statistics are written even when the board's line stalls.
+CLOSE_BUDGET_S = 7.0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -92,6 +97,61 @@ class _Stop:
     def __call__(self, signum: int, frame: FrameType | None) -> None:
         self.signal = signum
         self.event.set()
+
+
+class _BoardClose:
+    """The board's closing sequence in a thread of its own, bounded in time: its
+    counters (asked again once if the first answer is incomplete), slcan C and the
+    ValveCommand that answers it, then the bridge's reads stop and the slcan bus
+    shuts down; `notes` say what the
+    board did not answer in time (the statistics' ``board_close``). python-can's slcan
+    writes wait until the serial line has sent every byte (pyserial's flush), so a
+    stalled line would hold the process past its grace; `run` returns False then,
+    and `stage` names the step that did not finish. With `talk` False (the board
+    gone or the bridge failed) only the shutdown is done."""
+
+    def __init__(self, bridge: Bridge, board: can.BusABC, talk: bool) -> None:
+        self.bridge = bridge
+        self.board = board
+        self.talk = talk
+        self.counters = BoardCounters()
+        self.error = ""
+        self.stage = "starting"
+        self.notes: list[str] = []  # what the board did not answer in time
+
+    def run(self, budget_s: float) -> bool:
+        worker = threading.Thread(target=self._close, name="board-close", daemon=True)
+        worker.start()
+        worker.join(budget_s)
+        return not worker.is_alive()
+
+    def _close(self) -> None:
+        bridge = self.bridge
+        if self.talk:
+            try:
+                for attempt in (1, 2):
+                    self.stage = f"asking the board for its counters (attempt {attempt})"
+                    self.counters = bridge.read_counters(COUNTERS_TIMEOUT_S)
+                    if self.counters.complete:
+                        break
+                    wait_s = COUNTERS_TIMEOUT_S
+                    self.notes.append(f"counters incomplete after {wait_s:.0f} s (try {attempt})")
+                self.stage = "sending slcan C"
+                bridge.valve_seen.clear()
+                bridge.close_channel()
+                self.stage = "waiting for the board's ValveCommand after slcan C"
+                if not bridge.valve_seen.wait(CLOSE_ANSWER_S):
+                    self.notes.append(f"no ValveCommand within {CLOSE_ANSWER_S:.0f} s of slcan C")
+            except (can.CanError, OSError) as exc:
+                self.error = f"closing the board failed: {exc}"
+        self.stage = "stopping the bridge's reads from the board"
+        bridge.stop_up()
+        self.stage = "closing the board's serial line"
+        try:
+            self.board.shutdown()
+        except (can.CanError, OSError):
+            pass
+        self.stage = "done"
 
 
 def _profile_stats(bridge: Bridge, lockstep: bool) -> dict[str, Any]:
@@ -204,21 +264,21 @@ def main(argv: list[str] | None = None) -> int:
         last_error = f"internal error: {type(exc).__name__}: {exc}"
     finally:
         bridge.stop_down()
-        if qemu.alive() and not bridge.error:
-            try:
-                counters = bridge.read_counters()
-                bridge.valve_seen.clear()
-                bridge.close_channel()
-                bridge.valve_seen.wait(2.0)
-            except (can.CanError, OSError) as exc:
-                last_error = last_error or f"closing the board failed: {exc}"
+        talk = bridge.calibrated.is_set() and qemu.alive() and not bridge.error
+        closing = _BoardClose(bridge, board, talk)
+        if not closing.run(CLOSE_BUDGET_S):
+            last_error = last_error or (
+                f"the board's UART ({uart}) did not take the closing sequence within "
+                f"{CLOSE_BUDGET_S:.0f} s (a stalled serial line): {closing.stage}"
+            )
+        counters = closing.counters
+        last_error = last_error or closing.error
         bridge.stop_up()
         last_error = last_error or bridge.error
-        for b in (board, bus):
-            try:
-                b.shutdown()
-            except (can.CanError, OSError):
-                pass
+        try:
+            bus.shutdown()
+        except (can.CanError, OSError):
+            pass
         stats["qemu_exit"] = qemu.stop()  # None: the host's QEMU goes on
         log.close()
     link = counters.link
@@ -232,6 +292,7 @@ def main(argv: list[str] | None = None) -> int:
         fault_log=[],  # the board keeps none; WspStatus in the trace carries the bits
         link=link,
         counters_complete=counters.complete,
+        board_close=closing.notes,
         bridge={"to_board": bridge.to_board, "to_bus": bridge.to_bus},
         # this process and (when it ran it) QEMU; a host session's QEMU is not counted
         cpu_time_s=round(sum(os.times()[:4]), 3),
