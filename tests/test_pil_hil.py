@@ -153,7 +153,7 @@ def test_replay_of_the_m4_trace_is_identical(pil_out: Path, name: str) -> None:
 def test_board_statistics_come_over_its_service_channel(pil_out: Path, name: str) -> None:
     fw = json.loads((pil_out / name / "firmware_stats.json").read_text())
     m = json.loads((pil_out / name / "metrics.json").read_text())
-    assert fw["counters_complete"] is True
+    assert fw["counters_complete"] is True and fw["board_close"] == [], fw["last_error"]
     ticks = m["valve_command_frames"] - 1  # one per Sync, plus the safe-state command
     assert fw["ticks"] == ticks and fw["ticks_profiled"] == ticks
     assert fw["frames_in"] == 7 * ticks  # lean: six latches and the Sync per tick
