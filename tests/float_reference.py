@@ -273,6 +273,7 @@ class AdaptiveParams:
     reaccel_mps2: float = 1.0
     reapply_hold_ticks: int = 2
     reapply_hold_near_ticks: int = 16
+    step_runaway_ticks: int = 3
     reapply_gap_pct: float = 10.0
     anticipate_release_ticks: int = 2
     a_min_modulating_mps2: float = -0.8
@@ -333,8 +334,10 @@ class FloatAdaptive(FloatCore):
     """The adaptive logic (firmware/adaptive.py's module text) in float arithmetic, on the
     same reading handling as FloatCore.  Without the safety checks (a fault-free
     reference): no plausibility judgements, no safety timer; the logic's own fill tick
-    before the timer would end a hold is modelled (it counts the ticks out of fill).
-    Written from the module documentation, sharing no code with firmware."""
+    before the timer would end a hold is modelled (it counts the ticks out of fill), and
+    so is a missing reading (valid != 1): the bogie holds while it modulates and the
+    wheelset's last speed is held, else it is passive (OFF).  Written from the module
+    documentation, sharing no code with firmware."""
 
     def __init__(
         self, radii: tuple[float, ...], ppr: int, p: AdaptiveParams, tick_s: float = 0.1
@@ -360,6 +363,7 @@ class FloatAdaptive(FloatCore):
         self.mod = [False] * 3
         self.steps = [0] * 3
         self.hold_len = [0] * 3
+        self.near_hold = [0] * 3  # hold ticks before the first slow step after a runaway
         self.p_est = [0.0] * 3  # bar gauge
         self.p_slip = [0.0] * 3
         self.filled = [False] * 3
@@ -421,15 +425,24 @@ class FloatAdaptive(FloatCore):
             return out
         learned_margin = self.learned or self.learn_n >= 4
         margin = (p.learned_margin_pct if learned_margin else p.factor_band_pct) / 100.0
+        safety_ticks = max(1, round(p.safety_timer_s / dt))
+        active = ve >= self.cutoff
         for b in range(3):
             lim = self.target[b] + margin
-            at_full = not self.mod[b] and self.p_est[b] >= self.model.full - self.model.seg / 2
-            m = self._anticipate(
-                b, self._modulate(b, out.creep, dv, dv_est, lim, ve >= self.cutoff), at_full
-            )
-            safety_ticks = max(1, round(p.safety_timer_s / dt))
+            gone = [j for j in (2 * b, 2 * b + 1) if valids[j] != 1]
+            awaited = bool(gone) and active and self.mod[b] and all(self.ready[j] for j in gone)
+            if awaited:  # a reading missing while modulating: hold until it is back
+                m = BOGIE_HOLD
+                self.steps[b] = min(255, self.steps[b] + 1)
+            else:
+                at_full = not self.mod[b] and self.p_est[b] >= self.model.full - self.model.seg / 2
+                m = self._anticipate(
+                    b, self._modulate(b, out.creep, dv, dv_est, lim, active), at_full
+                )
             if m == BOGIE_HOLD and self.out_run[b] >= safety_ticks - 1:
                 m, self.steps[b] = BOGIE_FILL, 0  # the break before the safety timer
+            if gone and active and not awaited:
+                m, self.mod[b] = BOGIE_OFF, False  # passive: a wheelset left out
             self.out_run[b] = self.out_run[b] + 1 if m in (BOGIE_HOLD, BOGIE_RELEASE) else 0
             out.modes[b] = m
             self.prev_mode[b] = m
@@ -441,14 +454,16 @@ class FloatAdaptive(FloatCore):
         ticks on every other bogie at it; an armed bogie releases them unless its own
         wheels decide, then re-applies as after a runaway from where they leave it."""
         m, full_end = self.model, self.model.full - self.model.seg / 2
-        for k in range(3):
-            self._near(self.p_est[k], full_end, self.PRESS_EPS)
         if mode == BOGIE_RELEASE:
+            # The comparisons with the full application that decide here (at_full too).
+            self._near(self.p_est[b], full_end, self.PRESS_EPS)
             self.prevent[b] = 0
             if at_full:
                 for k in range(3):
-                    if k != b and not self.mod[k] and self.p_est[k] >= full_end:
-                        self.prevent[k] = self.p.anticipate_release_ticks
+                    if k != b and not self.mod[k]:
+                        self._near(self.p_est[k], full_end, self.PRESS_EPS)
+                        if self.p_est[k] >= full_end:
+                            self.prevent[k] = self.p.anticipate_release_ticks
             return mode
         if self.prevent[b] == 0 or mode == BOGIE_OFF:
             return mode
@@ -458,6 +473,18 @@ class FloatAdaptive(FloatCore):
         self.mod[b], self.steps[b] = True, 0
         self.hold_len[b] = self.p.reapply_hold_near_ticks
         return BOGIE_RELEASE
+
+    def _near_spacing(self, b: int) -> int:
+        """The first slow step's spacing after a runaway: twice the last one (at least
+        reapply_hold_near_ticks before doubling) when it came at most
+        step_runaway_ticks hold ticks after a step, up to the safety timer less two
+        ticks; reapply_hold_near_ticks from the full application or later."""
+        p = self.p
+        near = p.reapply_hold_near_ticks
+        if not self.mod[b] or self.steps[b] > p.step_runaway_ticks:
+            return near
+        cap = min(255, max(near, round(p.safety_timer_s / self.tick_s) - 2))
+        return min(cap, 2 * max(near, self.near_hold[b]))
 
     def _track(self, b: int, mode: int) -> None:
         """The pressure estimate after a tick of ``mode``."""
@@ -545,8 +572,9 @@ class FloatAdaptive(FloatCore):
             if mode == BOGIE_RELEASE:
                 if self.filled[b] or not self.mod[b]:
                     self.p_slip[b] = pe
+                    self.near_hold[b] = self._near_spacing(b)
                 self.mod[b], self.steps[b] = True, 0
-                self.hold_len[b] = p.reapply_hold_near_ticks
+                self.hold_len[b] = self.near_hold[b]
             return mode
         if not self.mod[b]:
             return BOGIE_FILL
