@@ -61,13 +61,7 @@ Modulation per bogie, from creep and from each wheelset's speed change against v
   ``p_slip`` less ``reapply_gap`` of it (back quickly to just below the runaway),
   then slow steps, the first ``reapply_hold_near`` HOLD ticks after the runaway and
   each later one after half as many (down to ``reapply_hold``): the adhesion rises as
-  the wagon slows, or the rail has come back.  A runaway at most ``step_runaway``
-  hold ticks after a step was that step's: the pressure before it was just below the
-  peak, and stepping it again soon costs another release and its air; so the first
-  slow step after it waits twice as long as after the runaway before (``near_hold``,
-  up to ``near_max``, beyond which the safety timer's fill tick below steps first).
-  A runaway from the full application, or later after a step (the rail changed),
-  restarts the spacing at ``reapply_hold_near``.  A slow step waits while a wheelset of
+  the wagon slows, or the rail has come back.  A slow step waits while a wheelset of
   the bogie creeps at half the target or more above the least-creeping wheelset of the
   wagon (creep that every wheelset shows is v_est's error, not this bogie's): that
   pressure is at the peak already, and the next step would run it away (the adhesion
@@ -87,7 +81,10 @@ Missing readings.  A bogie with a wheelset left out on a tick is passive (OFF, t
 brake applies; firmware.safety), except while it modulates when the wheelset's reading
 is only missing (not judged faulty) and its last speed is still held (firmware.
 wheel_speed: at most ``max_gap_ticks``, 0.8 s): the bogie then holds (``awaited``),
-its modulation left as it was (step_count counts the tick as a hold tick).  Filling
+its modulation left as it was (step_count counts the tick as a hold tick), or, once
+out of fill for half the safety timer, fills one tick (a step): on a bus that loses
+readings it may lose valve commands too, and a lost fill tick then still leaves time
+for another before the safety timer.  Filling
 a modulating bogie at each lost frame would re-apply it by a whole fill tick each
 time, and with frames lost at random (a bus at 20 % loss leaves one of a bogie's two
 readings out on a third of the ticks) its wheels lock; holding neither vents nor fills
@@ -230,11 +227,16 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
             unusable |= (found & WHEEL_FAULTY_MASK) >> WHEEL_FAULTY_SHIFT
             bad = 1 if unusable & (3 << a) else 0
             if bad != 0 and active != 0 and awaited(st, b, unusable) != 0:
-                # A reading missing while the bogie modulates: hold until it is back.
+                # A reading missing while the bogie modulates: hold until it is back,
+                # or fill one tick (a step) once out of fill for half the safety timer.
                 bad = 0
-                mode = BOGIE_HOLD
-                if st.step_count[b] < STEP_MAX:
-                    st.step_count[b] += 1
+                if st.out_run[b] >= st.safety_ticks >> 1:
+                    mode = BOGIE_FILL
+                    st.step_count[b] = 0
+                else:
+                    mode = BOGIE_HOLD
+                    if st.step_count[b] < STEP_MAX:
+                        st.step_count[b] += 1
             else:
                 at_full = 1 if st.mod_active[b] == 0 and st.p_est[b] >= st.p_end else 0
                 mode = anticipate(st, b, modulate(st, b, creep, dv_est, lim, active), at_full)
@@ -415,10 +417,9 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
             # The first release since a fill: the wheel could not take this pressure.
             if st.filled[b] != 0 or st.mod_active[b] == 0:
                 st.p_slip[b] = p
-                st.near_hold[b] = near_spacing(st, b)
             st.mod_active[b] = 1
             st.step_count[b] = 0
-            st.hold_len[b] = st.near_hold[b]
+            st.hold_len[b] = st.reapply_hold_near
         return mode
     if st.mod_active[b] == 0:
         return BOGIE_FILL
@@ -461,25 +462,6 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     if st.step_count[b] < STEP_MAX:
         st.step_count[b] += 1
     return BOGIE_HOLD
-
-
-def near_spacing(st: CoreState, b: int) -> int:
-    """Hold ticks before bogie b's first slow step after the runaway of this tick (its
-    first release since a fill), from its modulation state before the tick: a runaway
-    within ``step_runaway`` hold ticks of a step was that step's (the pressure just
-    below the peak holds; stepping it again soon costs a release and its air each
-    time): twice the last spacing, up to ``near_max``.  A runaway from the full
-    application, or later after a step (the rail changed), restarts at
-    ``reapply_hold_near``."""
-    if st.mod_active[b] == 0 or st.step_count[b] > st.step_runaway:
-        return st.reapply_hold_near
-    n = st.near_hold[b]  # 0 before the bogie's first runaway (an anticipated release)
-    if n < st.reapply_hold_near:
-        n = st.reapply_hold_near
-    n += n
-    if n > st.near_max:
-        n = st.near_max
-    return n
 
 
 def anticipate(st: CoreState, b: int, mode: int, at_full: int) -> int:

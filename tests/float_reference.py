@@ -273,7 +273,6 @@ class AdaptiveParams:
     reaccel_mps2: float = 1.0
     reapply_hold_ticks: int = 2
     reapply_hold_near_ticks: int = 16
-    step_runaway_ticks: int = 3
     reapply_gap_pct: float = 10.0
     anticipate_release_ticks: int = 2
     a_min_modulating_mps2: float = -0.8
@@ -336,7 +335,8 @@ class FloatAdaptive(FloatCore):
     reference): no plausibility judgements, no safety timer; the logic's own fill tick
     before the timer would end a hold is modelled (it counts the ticks out of fill), and
     so is a missing reading (valid != 1): the bogie holds while it modulates and the
-    wheelset's last speed is held, else it is passive (OFF).  Written from the module
+    wheelset's last speed is held (fills one tick once out of fill for half the safety
+    timer), else it is passive (OFF).  Written from the module
     documentation, sharing no code with firmware."""
 
     def __init__(
@@ -363,7 +363,6 @@ class FloatAdaptive(FloatCore):
         self.mod = [False] * 3
         self.steps = [0] * 3
         self.hold_len = [0] * 3
-        self.near_hold = [0] * 3  # hold ticks before the first slow step after a runaway
         self.p_est = [0.0] * 3  # bar gauge
         self.p_slip = [0.0] * 3
         self.filled = [False] * 3
@@ -431,7 +430,9 @@ class FloatAdaptive(FloatCore):
             lim = self.target[b] + margin
             gone = [j for j in (2 * b, 2 * b + 1) if valids[j] != 1]
             awaited = bool(gone) and active and self.mod[b] and all(self.ready[j] for j in gone)
-            if awaited:  # a reading missing while modulating: hold until it is back
+            if awaited and self.out_run[b] >= safety_ticks // 2:
+                m, self.steps[b] = BOGIE_FILL, 0  # out of fill for half the safety timer
+            elif awaited:  # a reading missing while modulating: hold until it is back
                 m = BOGIE_HOLD
                 self.steps[b] = min(255, self.steps[b] + 1)
             else:
@@ -473,18 +474,6 @@ class FloatAdaptive(FloatCore):
         self.mod[b], self.steps[b] = True, 0
         self.hold_len[b] = self.p.reapply_hold_near_ticks
         return BOGIE_RELEASE
-
-    def _near_spacing(self, b: int) -> int:
-        """The first slow step's spacing after a runaway: twice the last one (at least
-        reapply_hold_near_ticks before doubling) when it came at most
-        step_runaway_ticks hold ticks after a step, up to the safety timer less two
-        ticks; reapply_hold_near_ticks from the full application or later."""
-        p = self.p
-        near = p.reapply_hold_near_ticks
-        if not self.mod[b] or self.steps[b] > p.step_runaway_ticks:
-            return near
-        cap = min(255, max(near, round(p.safety_timer_s / self.tick_s) - 2))
-        return min(cap, 2 * max(near, self.near_hold[b]))
 
     def _track(self, b: int, mode: int) -> None:
         """The pressure estimate after a tick of ``mode``."""
@@ -572,9 +561,8 @@ class FloatAdaptive(FloatCore):
             if mode == BOGIE_RELEASE:
                 if self.filled[b] or not self.mod[b]:
                     self.p_slip[b] = pe
-                    self.near_hold[b] = self._near_spacing(b)
                 self.mod[b], self.steps[b] = True, 0
-                self.hold_len[b] = self.near_hold[b]
+                self.hold_len[b] = p.reapply_hold_near_ticks
             return mode
         if not self.mod[b]:
             return BOGIE_FILL
