@@ -81,7 +81,10 @@ Missing readings.  A bogie with a wheelset left out on a tick is passive (OFF, t
 brake applies; firmware.safety), except while it modulates when the wheelset's reading
 is only missing (not judged faulty) and its last speed is still held (firmware.
 wheel_speed: at most ``max_gap_ticks``, 0.8 s): the bogie then holds (``awaited``),
-its modulation left as it was (step_count counts the tick as a hold tick).  Filling
+its modulation left as it was (step_count counts the tick as a hold tick), or, once
+out of fill for half the safety timer, fills one tick (a step): on a bus that loses
+readings it may lose valve commands too, and a lost fill tick then still leaves time
+for another before the safety timer.  Filling
 a modulating bogie at each lost frame would re-apply it by a whole fill tick each
 time, and with frames lost at random (a bus at 20 % loss leaves one of a bogie's two
 readings out on a third of the ticks) its wheels lock; holding neither vents nor fills
@@ -224,11 +227,16 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
             unusable |= (found & WHEEL_FAULTY_MASK) >> WHEEL_FAULTY_SHIFT
             bad = 1 if unusable & (3 << a) else 0
             if bad != 0 and active != 0 and awaited(st, b, unusable) != 0:
-                # A reading missing while the bogie modulates: hold until it is back.
+                # A reading missing while the bogie modulates: hold until it is back,
+                # or fill one tick (a step) once out of fill for half the safety timer.
                 bad = 0
-                mode = BOGIE_HOLD
-                if st.step_count[b] < STEP_MAX:
-                    st.step_count[b] += 1
+                if st.out_run[b] >= st.safety_ticks >> 1:
+                    mode = BOGIE_FILL
+                    st.step_count[b] = 0
+                else:
+                    mode = BOGIE_HOLD
+                    if st.step_count[b] < STEP_MAX:
+                        st.step_count[b] += 1
             else:
                 at_full = 1 if st.mod_active[b] == 0 and st.p_est[b] >= st.p_end else 0
                 mode = anticipate(st, b, modulate(st, b, creep, dv_est, lim, active), at_full)

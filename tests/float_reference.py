@@ -333,8 +333,11 @@ class FloatAdaptive(FloatCore):
     """The adaptive logic (firmware/adaptive.py's module text) in float arithmetic, on the
     same reading handling as FloatCore.  Without the safety checks (a fault-free
     reference): no plausibility judgements, no safety timer; the logic's own fill tick
-    before the timer would end a hold is modelled (it counts the ticks out of fill).
-    Written from the module documentation, sharing no code with firmware."""
+    before the timer would end a hold is modelled (it counts the ticks out of fill), and
+    so is a missing reading (valid != 1): the bogie holds while it modulates and the
+    wheelset's last speed is held (fills one tick once out of fill for half the safety
+    timer), else it is passive (OFF).  Written from the module
+    documentation, sharing no code with firmware."""
 
     def __init__(
         self, radii: tuple[float, ...], ppr: int, p: AdaptiveParams, tick_s: float = 0.1
@@ -421,15 +424,26 @@ class FloatAdaptive(FloatCore):
             return out
         learned_margin = self.learned or self.learn_n >= 4
         margin = (p.learned_margin_pct if learned_margin else p.factor_band_pct) / 100.0
+        safety_ticks = max(1, round(p.safety_timer_s / dt))
+        active = ve >= self.cutoff
         for b in range(3):
             lim = self.target[b] + margin
-            at_full = not self.mod[b] and self.p_est[b] >= self.model.full - self.model.seg / 2
-            m = self._anticipate(
-                b, self._modulate(b, out.creep, dv, dv_est, lim, ve >= self.cutoff), at_full
-            )
-            safety_ticks = max(1, round(p.safety_timer_s / dt))
+            gone = [j for j in (2 * b, 2 * b + 1) if valids[j] != 1]
+            awaited = bool(gone) and active and self.mod[b] and all(self.ready[j] for j in gone)
+            if awaited and self.out_run[b] >= safety_ticks // 2:
+                m, self.steps[b] = BOGIE_FILL, 0  # out of fill for half the safety timer
+            elif awaited:  # a reading missing while modulating: hold until it is back
+                m = BOGIE_HOLD
+                self.steps[b] = min(255, self.steps[b] + 1)
+            else:
+                at_full = not self.mod[b] and self.p_est[b] >= self.model.full - self.model.seg / 2
+                m = self._anticipate(
+                    b, self._modulate(b, out.creep, dv, dv_est, lim, active), at_full
+                )
             if m == BOGIE_HOLD and self.out_run[b] >= safety_ticks - 1:
                 m, self.steps[b] = BOGIE_FILL, 0  # the break before the safety timer
+            if gone and active and not awaited:
+                m, self.mod[b] = BOGIE_OFF, False  # passive: a wheelset left out
             self.out_run[b] = self.out_run[b] + 1 if m in (BOGIE_HOLD, BOGIE_RELEASE) else 0
             out.modes[b] = m
             self.prev_mode[b] = m
@@ -441,14 +455,16 @@ class FloatAdaptive(FloatCore):
         ticks on every other bogie at it; an armed bogie releases them unless its own
         wheels decide, then re-applies as after a runaway from where they leave it."""
         m, full_end = self.model, self.model.full - self.model.seg / 2
-        for k in range(3):
-            self._near(self.p_est[k], full_end, self.PRESS_EPS)
         if mode == BOGIE_RELEASE:
+            # The comparisons with the full application that decide here (at_full too).
+            self._near(self.p_est[b], full_end, self.PRESS_EPS)
             self.prevent[b] = 0
             if at_full:
                 for k in range(3):
-                    if k != b and not self.mod[k] and self.p_est[k] >= full_end:
-                        self.prevent[k] = self.p.anticipate_release_ticks
+                    if k != b and not self.mod[k]:
+                        self._near(self.p_est[k], full_end, self.PRESS_EPS)
+                        if self.p_est[k] >= full_end:
+                            self.prevent[k] = self.p.anticipate_release_ticks
             return mode
         if self.prevent[b] == 0 or mode == BOGIE_OFF:
             return mode

@@ -195,18 +195,25 @@ def test_a_wheel_beyond_the_band_is_clamped_at_its_edge() -> None:
 # --- decisions: fixed point vs float ------------------------------------------------------------
 
 
+Run = tuple[float, float, list[tuple[int, int, int, float]], int, list[tuple[int, int, int]]]
+
+
 @hs.composite
-def braking_runs(draw: hs.DrawFn) -> tuple[float, float, list[tuple[int, int, int, float]], int]:
-    """(speed m/s, deceleration m/s^2, slides (wheelset, start tick, length, depth), ticks)."""
+def braking_runs(draw: hs.DrawFn) -> Run:
+    """(speed m/s, deceleration m/s^2, slides (wheelset, start tick, length, depth), ticks,
+    lost readings (wheelset, start tick, length): up to 12 ticks, longer than the 8 a
+    last speed is held for)."""
     n = draw(hs.integers(60, 160))
     slide = hs.tuples(
         hs.integers(0, 5), hs.integers(30, n), hs.integers(2, 25), hs.floats(0.005, 0.6)
     )
+    lost = hs.tuples(hs.integers(0, 5), hs.integers(30, n), hs.integers(1, 12))
     return (
         draw(hs.floats(8.0, 38.0)),
         draw(hs.floats(-1.1, -0.2)),
         draw(hs.lists(slide, max_size=4)),
         n,
+        draw(hs.lists(lost, max_size=5)),
     )
 
 
@@ -242,10 +249,8 @@ def creep_tolerance(v_est_mps: float) -> float:
 
 @given(braking_runs())
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-def test_fixed_point_decisions_follow_the_float_reference(
-    run: tuple[float, float, list[tuple[int, int, int, float]], int],
-) -> None:
-    v0, a, slides, n = run
+def test_fixed_point_decisions_follow_the_float_reference(run: Run) -> None:
+    v0, a, slides, n, lost = run
     cal = adaptive_cal(safety_timer_s=20.0, no_recovery_time_s=20.0, zero_time_s=20.0)
     st = init(cal, debug=True)
     ref = FloatAdaptive((R_CAL,) * 6, PPR, params_of(cal))
@@ -262,6 +267,9 @@ def test_fixed_point_decisions_follow_the_float_reference(
     compared = 0
     for k in range(n):
         latch_into(encs, inp, [0.097 + k * TICK] * 6)
+        for w, start, length in lost:
+            if start <= k < start + length:
+                inp.valid[w] = 0
         step(st, inp, out)
         f = ref.step(inp.pulse_count, inp.edge_time_us, inp.sample_time_us, inp.valid)
         assert abs(out.v_est / 65536.0 - f.v_est) < 2e-3, k
@@ -519,11 +527,14 @@ def test_a_missing_reading_while_modulating_holds_for_at_most_max_gap_ticks() ->
     assert faults & WHEEL_FAULTY_MASK == 0
 
 
-def test_readings_missing_on_every_other_tick_never_reach_the_safety_timer() -> None:
+def test_readings_missing_on_every_other_tick_fill_once_out_of_fill_half_the_timer() -> None:
     """Bogie 0 holds at the peak (it creeps 3 %, above half the 4 % target: no slow
-    step), and its wheelset 1 gives no reading on every other tick: each missing tick is
-    a hold too, so the bogie is out of fill but for one fill tick before the safety
-    timer's last, exactly as without the losses (test above)."""
+    step), and its wheelset 1 gives no reading on every even tick from tick 4.  Each
+    missing tick is a hold too, until the bogie has been out of fill for half the
+    safety timer (25 ticks): the next missing tick is one fill tick instead (a valve
+    command lost on such a bus then still leaves time for another before the timer).
+    Out of fill from tick 3 (index 0), 25 ticks are reached before tick 28 (even):
+    the fill is at index 25; then 25 more before tick 54: index 51, and so every 26."""
     cal = adaptive_cal()
     safety_ticks = round(cal.safety_timer_s / cal.tick_period_s)  # 50
     v = 20.0
@@ -536,7 +547,7 @@ def test_readings_missing_on_every_other_tick_never_reach_the_safety_timer() -> 
     fills = [i for i, g in enumerate(got) if g == FILL]
     assert faults & SAFETY_TIMER == 0
     assert all(g == HOLD for i, g in enumerate(got) if i not in fills)
-    assert fills == [safety_ticks - 1, 2 * safety_ticks - 1, 3 * safety_ticks - 1], fills
+    assert fills == [25, 51, 77, 103, 129], fills
 
 
 def test_a_missing_reading_while_not_modulating_leaves_the_bogie_in_fill() -> None:
