@@ -26,6 +26,8 @@ from firmware.faults import (
 )
 from firmware.fixed import WHEEL_FACTOR_ONE
 from firmware.state import CoreInputs, CoreOutputs
+from plant_sim.params import WagonParams
+from plant_sim.scenario import Scenario
 
 R_CAL = 0.46
 PPR = 100
@@ -288,25 +290,28 @@ def test_fixed_point_decisions_follow_the_float_reference(run: Run) -> None:
 # --- closed loop ----------------------------------------------------------------------------------
 
 
+def _matrix_case(**axes: str) -> tuple[Scenario, WagonParams]:
+    """The scenario and wagon of a default-matrix case: a loaded wagon braked in
+    emergency from 100 km/h on degraded rail at 1 s, 10 ms valve latency, calibrated
+    radii; `axes` override any of these (hil.matrix.cases.Case's fields, as text)."""
+    from hil.matrix.build import build_case
+    from hil.matrix.cases import Case
+
+    defaults = dict(speed_kmh="100", load="loaded", adhesion="degraded", radius_spread_pct="0",
+                    radius_draw="0", brake="emergency:P", brake_start_s="1",
+                    valve_latency_s="0.01")  # fmt: skip
+    return build_case(Case(**{**defaults, **axes}), "test")
+
+
 def _closed_loop(
     radius_spread_pct: float, adhesion: str, brake_start_s: float, speed_kmh: int = 100
 ):
-    from hil.matrix.build import build_case
-    from hil.matrix.cases import Case
     from hil.offline import run
     from hil.paper_controller import AdaptiveController
 
-    case = Case(
-        speed_kmh=str(speed_kmh),
-        load="loaded",
-        adhesion=adhesion,
-        radius_spread_pct=f"{radius_spread_pct:g}",
-        radius_draw="1",
-        brake="emergency:P",
-        brake_start_s=f"{brake_start_s:g}",
-        valve_latency_s="0.01",
-    )
-    sc, params = build_case(case, "test")
+    sc, params = _matrix_case(speed_kmh=str(speed_kmh), adhesion=adhesion,
+                              radius_spread_pct=f"{radius_spread_pct:g}", radius_draw="1",
+                              brake_start_s=f"{brake_start_s:g}")  # fmt: skip
     ctl = AdaptiveController.from_scenario(sc)
     seen = [0]
     inner = ctl.tick
@@ -346,22 +351,10 @@ def test_closed_loop_degraded_rail_beats_the_papers_logic_on_distance_and_air() 
     """The matrix's central case (100 km/h, loaded, degraded rail, emergency brake):
     holding and stepped re-application stop no longer than the paper's release-only
     logic, draw less air from the auxiliary reservoirs, and lock no wheel."""
-    from hil.matrix.build import build_case
-    from hil.matrix.cases import Case
     from hil.metrics import compute_metrics
     from hil.offline import make_controller, run
 
-    case = Case(
-        speed_kmh="100",
-        load="loaded",
-        adhesion="degraded",
-        radius_spread_pct="0",
-        radius_draw="0",
-        brake="emergency:P",
-        brake_start_s="1",
-        valve_latency_s="0.01",
-    )
-    sc, params = build_case(case, "test")
+    sc, params = _matrix_case()
     got = {}
     for name in ("paper", "adaptive"):
         res = run(params, sc, make_controller(name, sc))
@@ -417,23 +410,11 @@ def test_closed_loop_loaded_drop_from_dry_at_60_kmh_locks_no_wheel_with_anticipa
     other bogies released as soon as the first one runs away, no wheel locks; without,
     the last bogie's wheels do."""
     from firmware.board import Board
-    from hil.matrix.build import build_case
-    from hil.matrix.cases import Case
     from hil.metrics import compute_metrics
     from hil.offline import run
     from hil.paper_controller import AdaptiveController
 
-    case = Case(
-        speed_kmh="60",
-        load="loaded",
-        adhesion="drop@100",
-        radius_spread_pct="0",
-        radius_draw="0",
-        brake="emergency:P",
-        brake_start_s="1",
-        valve_latency_s="0.01",
-    )
-    sc, params = build_case(case, "test")
+    sc, params = _matrix_case(speed_kmh="60", adhesion="drop@100")
     locked = {}
     for ticks in (0, 2):
         cal = dataclasses.replace(adaptive_cal(), anticipate_release_ticks=ticks)
