@@ -226,22 +226,20 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
             faults |= found
             unusable |= (found & WHEEL_FAULTY_MASK) >> WHEEL_FAULTY_SHIFT
             bad = 1 if unusable & (3 << a) else 0
+            hold_limit = st.safety_ticks - 1  # a break before the safety timer
             if bad != 0 and active != 0 and awaited(st, b, unusable) != 0:
                 # A reading missing while the bogie modulates: hold until it is back,
                 # or fill one tick (a step) once out of fill for half the safety timer.
                 bad = 0
-                if st.out_run[b] >= st.safety_ticks >> 1:
-                    mode = BOGIE_FILL
-                    st.step_count[b] = 0
-                else:
-                    mode = BOGIE_HOLD
-                    if st.step_count[b] < STEP_MAX:
-                        st.step_count[b] += 1
+                hold_limit = st.safety_ticks >> 1
+                mode = BOGIE_HOLD
+                if st.step_count[b] < STEP_MAX:
+                    st.step_count[b] += 1
             else:
                 at_full = 1 if st.mod_active[b] == 0 and st.p_est[b] >= st.p_end else 0
                 mode = anticipate(st, b, modulate(st, b, creep, dv_est, lim, active), at_full)
-            if mode == BOGIE_HOLD and st.out_run[b] >= st.safety_ticks - 1:
-                # A break before the safety timer would end the hold: one fill step.
+            if mode == BOGIE_HOLD and st.out_run[b] >= hold_limit:
+                # A hold that reached its limit ends in one fill step.
                 mode = BOGIE_FILL
                 st.step_count[b] = 0
             if active != 0 and bogie_guard(st, b, mode, bad, 1 if mode >= BOGIE_HOLD else 0):

@@ -94,29 +94,27 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
             uint32_t mode;
             uint32_t at_full;
             uint32_t bad;
+            int32_t hold_limit;
             faults |= found;
             unusable |= (found & WSP_WHEEL_FAULTY_MASK) >> WSP_WHEEL_FAULTY_SHIFT;
             bad = (unusable & (3u << a)) ? 1u : 0u;
+            hold_limit = (int32_t)c->safety_ticks - 1; /* a break before the safety timer */
             if (bad != 0u && active != 0u && wsp_awaited(st, b, unusable) != 0u) {
                 /* A reading missing while the bogie modulates: hold until it is back,
                  * or fill one tick (a step) once out of fill for half the safety timer. */
                 bad = 0;
-                if (v->out_run[b] >= (c->safety_ticks >> 1)) {
-                    mode = WSP_BOGIE_FILL;
-                    v->step_count[b] = 0;
-                } else {
-                    mode = WSP_BOGIE_HOLD;
-                    if (v->step_count[b] < WSP_AD_STEP_MAX) {
-                        v->step_count[b] = (uint8_t)(v->step_count[b] + 1u);
-                    }
+                hold_limit = (int32_t)(c->safety_ticks >> 1);
+                mode = WSP_BOGIE_HOLD;
+                if (v->step_count[b] < WSP_AD_STEP_MAX) {
+                    v->step_count[b] = (uint8_t)(v->step_count[b] + 1u);
                 }
             } else {
                 at_full = (v->mod_active[b] == 0 && v->p_est[b] >= c->p_end) ? 1u : 0u;
                 mode = wsp_anticipate(
                     st, b, wsp_modulate(st, b, out->creep, dv_est, lim, active), at_full);
             }
-            if (mode == WSP_BOGIE_HOLD && (int32_t)v->out_run[b] >= (int32_t)c->safety_ticks - 1) {
-                /* A break before the safety timer would end the hold: one fill step. */
+            if (mode == WSP_BOGIE_HOLD && (int32_t)v->out_run[b] >= hold_limit) {
+                /* A hold that reached its limit ends in one fill step. */
                 mode = WSP_BOGIE_FILL;
                 v->step_count[b] = 0;
             }

@@ -103,12 +103,11 @@ class _BoardClose:
     """The board's closing sequence in a thread of its own, bounded in time: its
     counters (asked again once if the first answer is incomplete), slcan C and the
     ValveCommand that answers it, then the bridge's reads stop and the slcan bus
-    shuts down; `notes` say what the
-    board did not answer in time (the statistics' ``board_close``). python-can's slcan
-    writes wait until the serial line has sent every byte (pyserial's flush), so a
-    stalled line would hold the process past its grace; `run` returns False then,
-    and `stage` names the step that did not finish. With `talk` False (the board
-    gone or the bridge failed) only the shutdown is done."""
+    shuts down; `notes` say what the board did not answer in time (the statistics'
+    ``board_close``). python-can's slcan writes wait until the serial line has sent
+    every byte (pyserial's flush), so a stalled line would hold the process past its
+    grace; `run` returns False then, and `stage` names the step that did not finish.
+    With `talk` False (the board gone or the bridge failed) only the shutdown is done."""
 
     def __init__(self, bridge: Bridge, board: can.BusABC, talk: bool) -> None:
         self.bridge = bridge
@@ -134,8 +133,9 @@ class _BoardClose:
                     self.counters = bridge.read_counters(COUNTERS_TIMEOUT_S)
                     if self.counters.complete:
                         break
-                    wait_s = COUNTERS_TIMEOUT_S
-                    self.notes.append(f"counters incomplete after {wait_s:.0f} s (try {attempt})")
+                    self.notes.append(
+                        f"counters incomplete after {COUNTERS_TIMEOUT_S:.0f} s (try {attempt})"
+                    )
                 self.stage = "sending slcan C"
                 bridge.valve_seen.clear()
                 bridge.close_channel()
