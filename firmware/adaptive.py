@@ -61,7 +61,13 @@ Modulation per bogie, from creep and from each wheelset's speed change against v
   ``p_slip`` less ``reapply_gap`` of it (back quickly to just below the runaway),
   then slow steps, the first ``reapply_hold_near`` HOLD ticks after the runaway and
   each later one after half as many (down to ``reapply_hold``): the adhesion rises as
-  the wagon slows, or the rail has come back.  A slow step waits while a wheelset of
+  the wagon slows, or the rail has come back.  A runaway at most ``step_runaway``
+  hold ticks after a step was that step's: the pressure before it was just below the
+  peak, and stepping it again soon costs another release and its air; so the first
+  slow step after it waits twice as long as after the runaway before (``near_hold``,
+  up to ``near_max``, beyond which the safety timer's fill tick below steps first).
+  A runaway from the full application, or later after a step (the rail changed),
+  restarts the spacing at ``reapply_hold_near``.  A slow step waits while a wheelset of
   the bogie creeps at half the target or more above the least-creeping wheelset of the
   wagon (creep that every wheelset shows is v_est's error, not this bogie's): that
   pressure is at the peak already, and the next step would run it away (the adhesion
@@ -415,9 +421,10 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
             # The first release since a fill: the wheel could not take this pressure.
             if st.filled[b] != 0 or st.mod_active[b] == 0:
                 st.p_slip[b] = p
+                st.near_hold[b] = near_spacing(st, b)
             st.mod_active[b] = 1
             st.step_count[b] = 0
-            st.hold_len[b] = st.reapply_hold_near
+            st.hold_len[b] = st.near_hold[b]
         return mode
     if st.mod_active[b] == 0:
         return BOGIE_FILL
@@ -460,6 +467,25 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     if st.step_count[b] < STEP_MAX:
         st.step_count[b] += 1
     return BOGIE_HOLD
+
+
+def near_spacing(st: CoreState, b: int) -> int:
+    """Hold ticks before bogie b's first slow step after the runaway of this tick (its
+    first release since a fill), from its modulation state before the tick: a runaway
+    within ``step_runaway`` hold ticks of a step was that step's (the pressure just
+    below the peak holds; stepping it again soon costs a release and its air each
+    time): twice the last spacing, up to ``near_max``.  A runaway from the full
+    application, or later after a step (the rail changed), restarts at
+    ``reapply_hold_near``."""
+    if st.mod_active[b] == 0 or st.step_count[b] > st.step_runaway:
+        return st.reapply_hold_near
+    n = st.near_hold[b]  # 0 before the bogie's first runaway (an anticipated release)
+    if n < st.reapply_hold_near:
+        n = st.reapply_hold_near
+    n += n
+    if n > st.near_max:
+        n = st.near_max
+    return n
 
 
 def anticipate(st: CoreState, b: int, mode: int, at_full: int) -> int:

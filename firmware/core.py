@@ -169,6 +169,8 @@ def _init_adaptive(st: CoreState, cal: Calibration) -> None:
     st.reacc_dv = to_fixed(cal.reaccel_mps2 * dt, q)
     st.reapply_hold = cal.reapply_hold_ticks
     st.reapply_hold_near = cal.reapply_hold_near_ticks
+    st.step_runaway = cal.step_runaway_ticks
+    st.near_max = min(0xFF, max(st.reapply_hold_near, st.safety_ticks - 2))
     st.reapply_gap = to_fixed(cal.reapply_gap_pct / 100.0, q)
     st.anticipate = cal.anticipate_release_ticks
     _init_pressure_model(st, cal)
@@ -313,6 +315,7 @@ def reset(state: CoreState) -> None:
         st.p_est[b] = 0
         st.p_slip[b] = 0
         st.hold_len[b] = 0
+        st.near_hold[b] = 0
         st.filled[b] = 0
         st.prevent[b] = 0
         b += 1

@@ -116,6 +116,7 @@ _VAR_LISTS = (
     "p_est",
     "p_slip",
     "hold_len",
+    "near_hold",
     "filled",
     "prevent",
 )
@@ -175,6 +176,9 @@ class CoreVars:
                              tick's command (firmware.adaptive, "Cylinder pressure")
       p_slip[b]       int32  Q16 bar gauge, p_est at the last runaway
       hold_len[b]     uint8  hold ticks before the next slow re-application step
+      near_hold[b]    uint8  hold ticks before the first slow step after a runaway
+                             (reapply_hold_near, doubled per runaway a step caused;
+                             0 until the first runaway)
       filled[b]       uint8  a fill tick since the bogie's last release tick
       prevent[b]      uint8  release ticks still to come because another bogie ran
                              away from the full application (firmware.adaptive)
@@ -219,6 +223,7 @@ class CoreVars:
         self.p_est: list[int] = [0] * N_BOGIES
         self.p_slip: list[int] = [0] * N_BOGIES
         self.hold_len: list[int] = [0] * N_BOGIES
+        self.near_hold: list[int] = [0] * N_BOGIES
         self.filled: list[int] = [0] * N_BOGIES
         self.prevent: list[int] = [0] * N_BOGIES
 
@@ -253,6 +258,8 @@ ADAPTIVE_CONSTANTS = (
     "reapply_hold",
     "reapply_hold_near",
     "reapply_gap",
+    "step_runaway",
+    "near_max",
     "anticipate",
     "p_full",
     "p_seg",
@@ -310,6 +317,11 @@ class CoreState(CoreVars):
                              spacing of the slow ones
       reapply_hold_near uint8 hold ticks before the first slow step after a runaway
       reapply_gap     int32  Q16 fraction of p_slip below which quick steps stop
+      step_runaway    uint8  a runaway at most this many hold ticks after a fill step
+                             was caused by it (near_hold doubles)
+      near_max        uint8  the most near_hold grows to: safety_ticks - 2 (a longer
+                             hold is broken by the safety timer's fill tick first),
+                             at least reapply_hold_near
       anticipate      uint8  release ticks of the other bogies at the full application
                              when one runs away from it
       p_full          int32  Q16 bar gauge, the full application (model source)
@@ -378,6 +390,8 @@ class CoreState(CoreVars):
         self.reapply_hold: int = 0
         self.reapply_hold_near: int = 0
         self.reapply_gap: int = 0
+        self.step_runaway: int = 0
+        self.near_max: int = 0
         self.anticipate: int = 0
         self.p_full: int = 0
         self.p_seg: int = 1

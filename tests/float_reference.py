@@ -273,6 +273,7 @@ class AdaptiveParams:
     reaccel_mps2: float = 1.0
     reapply_hold_ticks: int = 2
     reapply_hold_near_ticks: int = 16
+    step_runaway_ticks: int = 3
     reapply_gap_pct: float = 10.0
     anticipate_release_ticks: int = 2
     a_min_modulating_mps2: float = -0.8
@@ -363,6 +364,7 @@ class FloatAdaptive(FloatCore):
         self.mod = [False] * 3
         self.steps = [0] * 3
         self.hold_len = [0] * 3
+        self.near_hold = [0] * 3  # hold ticks before the first slow step after a runaway
         self.p_est = [0.0] * 3  # bar gauge
         self.p_slip = [0.0] * 3
         self.filled = [False] * 3
@@ -475,6 +477,18 @@ class FloatAdaptive(FloatCore):
         self.hold_len[b] = self.p.reapply_hold_near_ticks
         return BOGIE_RELEASE
 
+    def _near_spacing(self, b: int) -> int:
+        """The first slow step's spacing after a runaway: twice the last one (at least
+        reapply_hold_near_ticks before doubling) when it came at most
+        step_runaway_ticks hold ticks after a step, up to the safety timer less two
+        ticks; reapply_hold_near_ticks from the full application or later."""
+        p = self.p
+        near = p.reapply_hold_near_ticks
+        if not self.mod[b] or self.steps[b] > p.step_runaway_ticks:
+            return near
+        cap = min(255, max(near, round(p.safety_timer_s / self.tick_s) - 2))
+        return min(cap, 2 * max(near, self.near_hold[b]))
+
     def _track(self, b: int, mode: int) -> None:
         """The pressure estimate after a tick of ``mode``."""
         m = self.model
@@ -561,8 +575,9 @@ class FloatAdaptive(FloatCore):
             if mode == BOGIE_RELEASE:
                 if self.filled[b] or not self.mod[b]:
                     self.p_slip[b] = pe
+                    self.near_hold[b] = self._near_spacing(b)
                 self.mod[b], self.steps[b] = True, 0
-                self.hold_len[b] = p.reapply_hold_near_ticks
+                self.hold_len[b] = self.near_hold[b]
             return mode
         if not self.mod[b]:
             return BOGIE_FILL

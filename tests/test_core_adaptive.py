@@ -557,3 +557,65 @@ def test_a_faulty_wheelset_makes_its_modulating_bogie_passive() -> None:
     assert got[n_before:] == [OFF] * 5
     assert mod[n_before] == 0
     assert faults & WHEEL_FAULTY_MASK != 0
+
+
+# --- the spacing after a runaway that a step caused ---------------------------------------------
+
+
+def test_near_max_is_the_safety_timer_less_two_ticks() -> None:
+    """5 s / 0.1 s = 50 ticks of safety timer: a hold of 48 ticks after the runaway's
+    release tick still ends in a slow step before the timer's own fill tick (tick 49
+    out of fill)."""
+    st = init(adaptive_cal())
+    assert st.safety_ticks == 50 and st.near_max == 48
+    assert st.step_runaway == 3 and st.reapply_hold_near == 16
+
+
+def test_near_spacing_doubles_after_a_runaway_a_step_caused_and_restarts_otherwise() -> None:
+    from firmware.adaptive import near_spacing
+
+    st = init(adaptive_cal())
+    cases = [
+        # (mod_active, step_count, near_hold) -> spacing
+        ((0, 0, 0), 16),  # from the full application
+        ((0, 2, 48), 16),
+        ((1, 3, 0), 32),  # 3 hold ticks after a step: the step's; no spacing yet: 2 x 16
+        ((1, 0, 16), 32),
+        ((1, 2, 32), 48),  # 64, capped at near_max
+        ((1, 3, 48), 48),
+        ((1, 4, 48), 16),  # 4 hold ticks after the step: the rail's, restart
+        ((1, 40, 32), 16),
+    ]
+    for (mod, steps, near), want in cases:
+        st.mod_active[0], st.step_count[0], st.near_hold[0] = mod, steps, near
+        assert near_spacing(st, 0) == want, ((mod, steps, near), want)
+
+
+def test_a_runaway_two_ticks_after_a_slow_step_doubles_the_next_first_spacing() -> None:
+    """modulate on a crafted tick: bogie 0 modulates after a fill step two hold ticks ago
+    (filled, step_count 2) and its wheelset 0 now decelerates 0.2 m/s per tick faster
+    than v_est (slide_decel 1.0 m/s^2 x 0.1 s = 0.1 m/s per tick) at 2 % creep (above
+    half the 1.5 % minimum target): a runaway, so RELEASE, p_slip = p_est, and the
+    first slow step will wait 2 x 16 = 32 hold ticks."""
+    from firmware.adaptive import modulate
+    from firmware.slide_logic import BOGIE_RELEASE
+
+    st = init(adaptive_cal())
+    for j in range(6):
+        st.ready[j] = 1
+        st.fresh[j] = 1
+        st.wheel_dv[j] = 0
+    st.wheel_dv[0] = -round(0.2 * 65536)
+    creep = [0] * 6
+    creep[0] = round(0.02 * 65536)
+    st.mod_active[0], st.filled[0], st.step_count[0], st.near_hold[0] = 1, 1, 2, 16
+    st.p_est[0] = round(2.5 * 65536)
+    lim = st.target[0] + st.band_margin  # 4 % + 3 %: the 2 % creep is below it
+    mode = modulate(st, 0, creep, 0, lim, 1)
+    assert mode == BOGIE_RELEASE
+    assert st.p_slip[0] == round(2.5 * 65536)
+    assert st.near_hold[0] == 32 and st.hold_len[0] == 32 and st.step_count[0] == 0
+    # The same runaway five hold ticks after the step is the rail's: 16 again.
+    st.mod_active[0], st.filled[0], st.step_count[0], st.near_hold[0] = 1, 1, 5, 32
+    assert modulate(st, 0, creep, 0, lim, 1) == BOGIE_RELEASE
+    assert st.near_hold[0] == 16 and st.hold_len[0] == 16

@@ -8,6 +8,8 @@
 #include "wsp_tick_end.h"
 #include "wsp_tick_start.h"
 
+static uint32_t wsp_near_spacing(const wsp_core_state_t *st, int b);
+
 /* 1 if bogie b modulates and each of its wheelsets unusable this tick (bit j of
  * unusable) is only missing: not faulty, its last speed still held (adaptive.awaited). */
 static uint32_t wsp_awaited(const wsp_core_state_t *st, int b, uint32_t unusable)
@@ -313,10 +315,11 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
             /* The first release since a fill: the wheel could not take this pressure. */
             if (v->filled[b] != 0 || v->mod_active[b] == 0) {
                 v->p_slip[b] = p;
+                v->near_hold[b] = (uint8_t)wsp_near_spacing(st, b);
             }
             v->mod_active[b] = 1;
             v->step_count[b] = 0;
-            v->hold_len[b] = c->reapply_hold_near;
+            v->hold_len[b] = v->near_hold[b];
         }
         return mode;
     }
@@ -372,6 +375,27 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
         v->step_count[b] = (uint8_t)(v->step_count[b] + 1u);
     }
     return WSP_BOGIE_HOLD;
+}
+
+/* Hold ticks before bogie b's first slow step after this tick's runaway
+ * (adaptive.near_spacing). */
+static uint32_t wsp_near_spacing(const wsp_core_state_t *st, int b)
+{
+    const wsp_core_vars_t *v = &st->v;
+    const wsp_core_consts_t *c = &st->c;
+    uint32_t n;
+    if (v->mod_active[b] == 0 || v->step_count[b] > c->step_runaway) {
+        return c->reapply_hold_near;
+    }
+    n = v->near_hold[b]; /* 0 before the bogie's first runaway (an anticipated release) */
+    if (n < c->reapply_hold_near) {
+        n = c->reapply_hold_near;
+    }
+    n += n;
+    if (n > c->near_max) {
+        n = c->near_max;
+    }
+    return n;
 }
 
 uint32_t wsp_anticipate(wsp_core_state_t *st, int b, uint32_t mode, uint32_t at_full)

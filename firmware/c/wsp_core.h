@@ -104,6 +104,7 @@ typedef struct wsp_core_vars {
     int32_t p_est[WSP_N_BOGIES];  /* Q16 bar gauge, estimated cylinder pressure */
     int32_t p_slip[WSP_N_BOGIES]; /* Q16 bar gauge, p_est at the last runaway */
     uint8_t hold_len[WSP_N_BOGIES];
+    uint8_t near_hold[WSP_N_BOGIES]; /* hold before the first slow step after a runaway */
     uint8_t filled[WSP_N_BOGIES];
     uint8_t prevent[WSP_N_BOGIES]; /* anticipated release ticks still to come */
 } wsp_core_vars_t;
@@ -148,6 +149,8 @@ typedef struct wsp_core_consts {
     uint8_t reapply_hold;
     uint8_t reapply_hold_near;
     int32_t reapply_gap; /* Q16 fraction of p_slip */
+    uint8_t step_runaway; /* hold ticks after a step within which a runaway is its */
+    uint8_t near_max;     /* the most near_hold grows to */
     uint8_t anticipate;  /* release ticks of the others when one runs away from full */
     int32_t p_full;      /* Q16 bar gauge */
     int32_t p_seg;       /* Q16 bar, > 0 */
