@@ -65,7 +65,9 @@ Modulation per bogie, from creep and from each wheelset's speed change against v
   hold ticks after a step was that step's: the pressure before it was just below the
   peak, and stepping it again soon costs another release and its air; so the first
   slow step after it waits twice as long as after the runaway before (``near_hold``,
-  up to ``near_max``, beyond which the safety timer's fill tick below steps first).
+  up to ``near_max``: two thirds of the safety timer less five ticks, so that a slow
+  step a bus loses, with the valves holding on, still leaves the next one, half as
+  far, before the timer).
   A runaway from the full application, or later after a step (the rail changed),
   restarts the spacing at ``reapply_hold_near``.  A slow step waits while a wheelset of
   the bogie creeps at half the target or more above the least-creeping wheelset of the

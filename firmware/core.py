@@ -170,7 +170,10 @@ def _init_adaptive(st: CoreState, cal: Calibration) -> None:
     st.reapply_hold = cal.reapply_hold_ticks
     st.reapply_hold_near = cal.reapply_hold_near_ticks
     st.step_runaway = cal.step_runaway_ticks
-    st.near_max = min(0xFF, max(st.reapply_hold_near, st.safety_ticks - 2))
+    # A slow step the bus loses leaves the valves holding: the bogie is then out of fill
+    # for the runaway's release pulse and the two ticks watching it, near_max, the lost
+    # tick and the next spacing (near_max / 2): 1.5 near_max + 4 <= safety_ticks - 1.
+    st.near_max = min(0xFF, max(st.reapply_hold_near, 2 * (st.safety_ticks - 5) // 3))
     st.reapply_gap = to_fixed(cal.reapply_gap_pct / 100.0, q)
     st.anticipate = cal.anticipate_release_ticks
     _init_pressure_model(st, cal)

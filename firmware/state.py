@@ -319,9 +319,9 @@ class CoreState(CoreVars):
       reapply_gap     int32  Q16 fraction of p_slip below which quick steps stop
       step_runaway    uint8  a runaway at most this many hold ticks after a fill step
                              was caused by it (near_hold doubles)
-      near_max        uint8  the most near_hold grows to: safety_ticks - 2 (a longer
-                             hold is broken by the safety timer's fill tick first),
-                             at least reapply_hold_near
+      near_max        uint8  the most near_hold grows to: 2 (safety_ticks - 5) / 3, so
+                             that a slow step lost on the bus still leaves the next
+                             one before the safety timer; at least reapply_hold_near
       anticipate      uint8  release ticks of the other bogies at the full application
                              when one runs away from it
       p_full          int32  Q16 bar gauge, the full application (model source)

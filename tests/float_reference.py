@@ -273,7 +273,7 @@ class AdaptiveParams:
     reaccel_mps2: float = 1.0
     reapply_hold_ticks: int = 2
     reapply_hold_near_ticks: int = 16
-    step_runaway_ticks: int = 3
+    step_runaway_ticks: int = 2
     reapply_gap_pct: float = 10.0
     anticipate_release_ticks: int = 2
     a_min_modulating_mps2: float = -0.8
@@ -480,13 +480,16 @@ class FloatAdaptive(FloatCore):
     def _near_spacing(self, b: int) -> int:
         """The first slow step's spacing after a runaway: twice the last one (at least
         reapply_hold_near_ticks before doubling) when it came at most
-        step_runaway_ticks hold ticks after a step, up to the safety timer less two
-        ticks; reapply_hold_near_ticks from the full application or later."""
+        step_runaway_ticks hold ticks after a step, up to two thirds of the safety
+        timer less five ticks (so that 1.5 times it, a lost step and the release pulse
+        with its two watching ticks stay within the timer); reapply_hold_near_ticks from
+        the full application or later."""
         p = self.p
         near = p.reapply_hold_near_ticks
         if not self.mod[b] or self.steps[b] > p.step_runaway_ticks:
             return near
-        cap = min(255, max(near, round(p.safety_timer_s / self.tick_s) - 2))
+        safety_ticks = round(p.safety_timer_s / self.tick_s)
+        cap = min(255, max(near, 2 * (safety_ticks - 5) // 3))
         return min(cap, 2 * max(near, self.near_hold[b]))
 
     def _track(self, b: int, mode: int) -> None:

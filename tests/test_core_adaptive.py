@@ -562,29 +562,33 @@ def test_a_faulty_wheelset_makes_its_modulating_bogie_passive() -> None:
 # --- the spacing after a runaway that a step caused ---------------------------------------------
 
 
-def test_near_max_is_the_safety_timer_less_two_ticks() -> None:
-    """5 s / 0.1 s = 50 ticks of safety timer: a hold of 48 ticks after the runaway's
-    release tick still ends in a slow step before the timer's own fill tick (tick 49
-    out of fill)."""
+def test_near_max_leaves_a_lost_slow_step_within_the_safety_timer() -> None:
+    """5 s / 0.1 s = 50 ticks of safety timer.  A slow step that the bus loses leaves
+    the valves holding: out of fill for 1 release tick, 2 watching it, near_max hold
+    ticks, the lost step and the next spacing (near_max / 2) before the next step:
+    1 + 2 + 30 + 1 + 15 = 49 ticks, the timer's last tick before it would inhibit."""
     st = init(adaptive_cal())
-    assert st.safety_ticks == 50 and st.near_max == 48
-    assert st.step_runaway == 3 and st.reapply_hold_near == 16
+    assert st.safety_ticks == 50 and st.near_max == 30
+    assert 1 + 2 + st.near_max + 1 + st.near_max // 2 <= st.safety_ticks - 1
+    assert st.step_runaway == 2 and st.reapply_hold_near == 16
 
 
 def test_near_spacing_doubles_after_a_runaway_a_step_caused_and_restarts_otherwise() -> None:
     from firmware.adaptive import near_spacing
 
-    st = init(adaptive_cal())
+    # reapply_hold_near 8 so that a doubling shows below near_max (30 ticks)
+    st = init(adaptive_cal(reapply_hold_near_ticks=8))
+    assert st.near_max == 30
     cases = [
         # (mod_active, step_count, near_hold) -> spacing
-        ((0, 0, 0), 16),  # from the full application
-        ((0, 2, 48), 16),
-        ((1, 3, 0), 32),  # 3 hold ticks after a step: the step's; no spacing yet: 2 x 16
-        ((1, 0, 16), 32),
-        ((1, 2, 32), 48),  # 64, capped at near_max
-        ((1, 3, 48), 48),
-        ((1, 4, 48), 16),  # 4 hold ticks after the step: the rail's, restart
-        ((1, 40, 32), 16),
+        ((0, 0, 0), 8),  # from the full application
+        ((0, 2, 30), 8),
+        ((1, 2, 0), 16),  # 2 hold ticks after a step: the step's; no spacing yet: 2 x 8
+        ((1, 0, 8), 16),
+        ((1, 1, 16), 30),  # 32, capped at near_max
+        ((1, 2, 30), 30),
+        ((1, 3, 30), 8),  # 3 hold ticks after the step: the rail's, restart
+        ((1, 40, 16), 8),
     ]
     for (mod, steps, near), want in cases:
         st.mod_active[0], st.step_count[0], st.near_hold[0] = mod, steps, near
@@ -596,7 +600,7 @@ def test_a_runaway_two_ticks_after_a_slow_step_doubles_the_next_first_spacing() 
     (filled, step_count 2) and its wheelset 0 now decelerates 0.2 m/s per tick faster
     than v_est (slide_decel 1.0 m/s^2 x 0.1 s = 0.1 m/s per tick) at 2 % creep (above
     half the 1.5 % minimum target): a runaway, so RELEASE, p_slip = p_est, and the
-    first slow step will wait 2 x 16 = 32 hold ticks."""
+    first slow step will wait 2 x 16 = 32 hold ticks, capped at near_max (30)."""
     from firmware.adaptive import modulate
     from firmware.slide_logic import BOGIE_RELEASE
 
@@ -614,8 +618,8 @@ def test_a_runaway_two_ticks_after_a_slow_step_doubles_the_next_first_spacing() 
     mode = modulate(st, 0, creep, 0, lim, 1)
     assert mode == BOGIE_RELEASE
     assert st.p_slip[0] == round(2.5 * 65536)
-    assert st.near_hold[0] == 32 and st.hold_len[0] == 32 and st.step_count[0] == 0
+    assert st.near_hold[0] == 30 and st.hold_len[0] == 30 and st.step_count[0] == 0
     # The same runaway five hold ticks after the step is the rail's: 16 again.
-    st.mod_active[0], st.filled[0], st.step_count[0], st.near_hold[0] = 1, 1, 5, 32
+    st.mod_active[0], st.filled[0], st.step_count[0], st.near_hold[0] = 1, 1, 5, 30
     assert modulate(st, 0, creep, 0, lim, 1) == BOGIE_RELEASE
     assert st.near_hold[0] == 16 and st.hold_len[0] == 16
