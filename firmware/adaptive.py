@@ -67,7 +67,8 @@ Modulation per bogie, from creep and from each wheelset's speed change against v
   slow step after it waits twice as long as after the runaway before (``near_hold``,
   up to ``near_max``: two thirds of the safety timer less five ticks, so that a slow
   step a bus loses, with the valves holding on, still leaves the next one, half as
-  far, before the timer).
+  far, before the timer; and not at all while a reading has been missing within the
+  safety timer, ``clean_run``: such a bus loses commands too, and more than one).
   A runaway from the full application, or later after a step (the rail changed),
   restarts the spacing at ``reapply_hold_near``.  A slow step waits while a wheelset of
   the bogie creeps at half the target or more above the least-creeping wheelset of the
@@ -169,6 +170,17 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
 
     prev_v = st.v_est  # int32 Q16.16
     prev_ready = st.v_est_ready
+    valid = inputs.valid
+    clean = 1  # every reading arrived this tick
+    j = 0
+    while j < N_WHEELSETS:
+        if valid[j] != 1:
+            clean = 0
+        j += 1
+    if clean == 0:
+        st.clean_run = 0
+    elif st.clean_run < STEP_MAX:
+        st.clean_run += 1
     amin = st.amin_dt_ad  # int32 Q16.16 per tick
     mod_active = st.mod_active
     b = 0
@@ -478,8 +490,13 @@ def near_spacing(st: CoreState, b: int) -> int:
     below the peak holds; stepping it again soon costs a release and its air each
     time): twice the last spacing, up to ``near_max``.  A runaway from the full
     application, or later after a step (the rail changed), restarts at
-    ``reapply_hold_near``."""
+    ``reapply_hold_near``, and so does every runaway while a reading has been missing
+    within the safety timer (``clean_run``): a bus that loses readings loses valve
+    commands too, and a lost step after a long hold would leave the valves holding
+    past the timer."""
     if st.mod_active[b] == 0 or st.step_count[b] > st.step_runaway:
+        return st.reapply_hold_near
+    if st.clean_run < st.safety_ticks:
         return st.reapply_hold_near
     n = st.near_hold[b]  # 0 before the bogie's first runaway (an anticipated release)
     if n < st.reapply_hold_near:

@@ -304,6 +304,7 @@ def reset(state: CoreState) -> None:
     # kept (they describe the wheels, not the run); the rest restarts.
     st.learn_run = 0
     st.accel_f = 0
+    st.clean_run = 0
     j = 0
     while j < N_WHEELSETS:
         st.corr_speed[j] = 0

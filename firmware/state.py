@@ -88,6 +88,7 @@ _VAR_SCALARS = (
     "learn_run",
     "learn_ticks",
     "accel_f",
+    "clean_run",
 )
 _VAR_LISTS = (
     "seeded",
@@ -166,6 +167,8 @@ class CoreVars:
       learn_run       uint16 consecutive ticks the learning conditions held (saturating)
       learn_ticks     uint16 learning updates since init (saturating; kept by reset)
       accel_f         int32  filtered v_est change per tick, Q16.16 x ACCEL_FILTER_GAIN
+      clean_run       uint8  consecutive ticks with every reading valid (saturating at
+                             255; 0 after init and reset)
     per bogie b:
       mod_active[b]   uint8  the bogie is modulating (from a release until the pressure
                              estimate is back at the full application)
@@ -216,6 +219,7 @@ class CoreVars:
         self.learn_run: int = 0
         self.learn_ticks: int = 0
         self.accel_f: int = 0
+        self.clean_run: int = 0
         self.mod_active: list[int] = [0] * N_BOGIES
         self.step_count: list[int] = [0] * N_BOGIES
         self.target: list[int] = [0] * N_BOGIES

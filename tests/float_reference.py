@@ -361,6 +361,7 @@ class FloatAdaptive(FloatCore):
         self.prev_fresh = [False] * 6
         self.accel_f = 0.0  # filtered v_est change per tick, m/s
         self.learn_run = 0
+        self.clean_run = 0  # ticks in a row with every reading valid
         self.mod = [False] * 3
         self.steps = [0] * 3
         self.hold_len = [0] * 3
@@ -387,6 +388,7 @@ class FloatAdaptive(FloatCore):
     ) -> FloatOut:
         p, dt = self.p, self.tick_s
         out = FloatOut()
+        self.clean_run = min(255, self.clean_run + 1) if all(x == 1 for x in valids) else 0
         measured = [self._wheel(j, counts[j], edges[j], samples[j], valids[j]) for j in range(6)]
         corr = [self.speed[j] * self.factor[j] for j in range(6)]
         dv = [
@@ -483,12 +485,15 @@ class FloatAdaptive(FloatCore):
         step_runaway_ticks hold ticks after a step, up to two thirds of the safety
         timer less five ticks (so that 1.5 times it, a lost step and the release pulse
         with its two watching ticks stay within the timer); reapply_hold_near_ticks from
-        the full application or later."""
+        the full application or later, and while a reading has been missing within the
+        safety timer."""
         p = self.p
         near = p.reapply_hold_near_ticks
+        safety_ticks = round(p.safety_timer_s / self.tick_s)
         if not self.mod[b] or self.steps[b] > p.step_runaway_ticks:
             return near
-        safety_ticks = round(p.safety_timer_s / self.tick_s)
+        if self.clean_run < safety_ticks:
+            return near  # a reading missing within the safety timer: no doubling
         cap = min(255, max(near, 2 * (safety_ticks - 5) // 3))
         return min(cap, 2 * max(near, self.near_hold[b]))
 

@@ -579,6 +579,7 @@ def test_near_spacing_doubles_after_a_runaway_a_step_caused_and_restarts_otherwi
     # reapply_hold_near 8 so that a doubling shows below near_max (30 ticks)
     st = init(adaptive_cal(reapply_hold_near_ticks=8))
     assert st.near_max == 30
+    st.clean_run = 50  # every reading arrived for the safety timer's 50 ticks
     cases = [
         # (mod_active, step_count, near_hold) -> spacing
         ((0, 0, 0), 8),  # from the full application
@@ -593,6 +594,28 @@ def test_near_spacing_doubles_after_a_runaway_a_step_caused_and_restarts_otherwi
     for (mod, steps, near), want in cases:
         st.mod_active[0], st.step_count[0], st.near_hold[0] = mod, steps, near
         assert near_spacing(st, 0) == want, ((mod, steps, near), want)
+    # A reading missing 49 ticks ago: the bus may lose commands too, no doubling.
+    st.clean_run = 49
+    st.mod_active[0], st.step_count[0], st.near_hold[0] = 1, 2, 16
+    assert near_spacing(st, 0) == 8
+
+
+def test_clean_run_counts_ticks_with_every_reading_and_restarts_on_a_missing_one() -> None:
+    """step on the default calibration at standstill readings: clean_run counts the
+    ticks on which all six readings arrived (saturating at 255) and drops to 0 on a
+    tick with one missing."""
+    st, inp, out = init(adaptive_cal()), CoreInputs(), CoreOutputs()
+    got = []
+    for k in range(300):
+        for j in range(6):
+            inp.valid[j] = 1
+            inp.sample_time_us[j] = (k * 100_000) % (1 << 20)
+        if k == 10:
+            inp.valid[3] = 0
+        step(st, inp, out)
+        got.append(st.clean_run)
+    assert got[:12] == [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 0, 1]
+    assert got[10 + 255] == 255 and got[-1] == 255
 
 
 def test_a_runaway_two_ticks_after_a_slow_step_doubles_the_next_first_spacing() -> None:
@@ -613,6 +636,7 @@ def test_a_runaway_two_ticks_after_a_slow_step_doubles_the_next_first_spacing() 
     creep = [0] * 6
     creep[0] = round(0.02 * 65536)
     st.mod_active[0], st.filled[0], st.step_count[0], st.near_hold[0] = 1, 1, 2, 16
+    st.clean_run = 255  # no reading missing
     st.p_est[0] = round(2.5 * 65536)
     lim = st.target[0] + st.band_margin  # 4 % + 3 %: the 2 % creep is below it
     mode = modulate(st, 0, creep, 0, lim, 1)

@@ -40,9 +40,20 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
     int32_t v_est;
     int32_t dv_est = 0;           /* Q16.16 per tick */
     int32_t amin = c->amin_dt_ad; /* Q16.16 per tick, this tick's deceleration bound */
+    uint8_t clean = 1; /* every reading arrived this tick */
     int j;
     int b;
 
+    for (j = 0; j < WSP_N_WHEELSETS; j++) {
+        if (in->valid[j] != 1u) {
+            clean = 0;
+        }
+    }
+    if (clean == 0) {
+        v->clean_run = 0;
+    } else if (v->clean_run < WSP_AD_STEP_MAX) {
+        v->clean_run = (uint8_t)(v->clean_run + 1u);
+    }
     for (b = 0; b < WSP_N_BOGIES; b++) {
         if (v->mod_active[b] != 0) {
             amin = c->amin_dt_mod; /* modulating: the rail is low, so is the deceleration */
@@ -386,6 +397,9 @@ static uint32_t wsp_near_spacing(const wsp_core_state_t *st, int b)
     uint32_t n;
     if (v->mod_active[b] == 0 || v->step_count[b] > c->step_runaway) {
         return c->reapply_hold_near;
+    }
+    if (v->clean_run < c->safety_ticks) {
+        return c->reapply_hold_near; /* a bus that loses readings loses commands too */
     }
     n = v->near_hold[b]; /* 0 before the bogie's first runaway (an anticipated release) */
     if (n < c->reapply_hold_near) {

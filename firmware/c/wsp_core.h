@@ -97,6 +97,7 @@ typedef struct wsp_core_vars {
     uint16_t learn_run;
     uint16_t learn_ticks;
     int32_t accel_f; /* Q16.16 m/s per tick x 8, filtered */
+    uint8_t clean_run; /* consecutive ticks with every reading valid (saturating) */
     uint8_t mod_active[WSP_N_BOGIES];
     uint8_t step_count[WSP_N_BOGIES];
     int32_t target[WSP_N_BOGIES]; /* Q16 creep target */
