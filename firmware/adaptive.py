@@ -49,7 +49,9 @@ Modulation per bogie, from creep and from each wheelset's speed change against v
 (``rel`` = wheel dv - v_est dv, per tick):
 - RELEASE (NO=1, NC=1) when a wheelset's creep exceeds the bogie's limit
   (target + margin) or it decelerates ``slide_dv`` faster than v_est (a wheel running
-  away, even below the limit); the first such tick after a fill records ``p_slip``,
+  away, even below the limit; with creep above half ``target_min`` while the bogie
+  modulates, above a quarter of it from the full application, where a wheel that
+  enters low rail locks within a second); the first such tick after a fill records ``p_slip``,
   the pressure estimate the wheel could not take;
 - but HOLD (NO=1, NC=0) instead when a wheelset re-accelerates faster than
   ``reacc_dv`` (it is recovering: venting more wastes air), or for ``reapply_hold``
@@ -391,6 +393,10 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     over = 0  # uint8, wheelsets over the limit or running away, not recovering
     recovering = 0  # uint8, wheelsets re-accelerating faster than reacc_dv
     sliding = 0  # uint8, wheelsets running away (deceleration rule)
+    # The creep a runaway must also show: half the lowest target while the bogie
+    # modulates, a quarter from the full application (a wheel entering low rail there
+    # locks within a second, so a tick earlier counts; a rolling wheel shows neither).
+    gate = st.target_min >> 1 if st.mod_active[b] != 0 else st.target_min >> 2
     j = 2 * b
     while j < 2 * b + 2:
         if ready[j] != 0:
@@ -405,7 +411,7 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
                 r = dvs[j] - dv_est
                 if r < rel_min:
                     rel_min = r
-            slide_j = 1 if r < -st.slide_dv and c > st.target_min >> 1 else 0
+            slide_j = 1 if r < -st.slide_dv and c > gate else 0
             sliding += slide_j
             if r > st.reacc_dv:
                 recovering += 1

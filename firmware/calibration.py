@@ -140,7 +140,7 @@ class Calibration:
     """ticks of hold before the first slow fill step after a runaway (the spacing then
     halves, down to reapply_hold_ticks, per step that causes no runaway); twice as many
     after each runaway that a step caused (step_runaway_ticks)."""
-    step_runaway_ticks: int = 2
+    step_runaway_ticks: int = 3
     """ticks: a runaway at most this many hold ticks after a fill step was caused by
     that step (the next first slow step then waits twice as long, up to the safety
     timer); a later one is the rail's (the spacing restarts at reapply_hold_near_ticks)."""
@@ -207,7 +207,7 @@ _OPTIONAL: tuple[tuple[str, str, str, float, float, str], ...] = (
     ("adaptive", "learned_margin_pct", "float", 0.0, 10.0, "percent creep, e.g. 0.5"),
     ("adaptive", "slide_decel_mps2", "float", 0.2, 50.0, "an acceleration, e.g. 3.0"),
     ("adaptive", "reaccel_mps2", "float", 0.1, 50.0, "an acceleration, e.g. 1.0"),
-    ("adaptive", "reapply_hold_ticks", "int", 0, 20, "a whole number of ticks, e.g. 2"),
+    ("adaptive", "reapply_hold_ticks", "int", 0, 20, "a whole number of ticks, e.g. 3"),
     ("adaptive", "reapply_hold_near_ticks", "int", 0, 40, "a whole number of ticks, e.g. 8"),
     ("adaptive", "step_runaway_ticks", "int", 0, 20, "a whole number of ticks, e.g. 2"),
     ("adaptive", "reapply_gap_pct", "float", 0.0, 50.0, "a percentage, e.g. 10.0"),

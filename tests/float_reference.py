@@ -273,7 +273,7 @@ class AdaptiveParams:
     reaccel_mps2: float = 1.0
     reapply_hold_ticks: int = 2
     reapply_hold_near_ticks: int = 16
-    step_runaway_ticks: int = 2
+    step_runaway_ticks: int = 3
     reapply_gap_pct: float = 10.0
     anticipate_release_ticks: int = 2
     a_min_modulating_mps2: float = -0.8
@@ -547,6 +547,7 @@ class FloatAdaptive(FloatCore):
             return BOGIE_OFF
         slide_dv, reacc_dv = p.slide_decel_mps2 * dt, p.reaccel_mps2 * dt
         tmin = p.creep_target_min_pct / 100.0
+        gate = tmin / 2 if self.mod[b] else tmin / 4  # a runaway's creep: from full, 1/4
         wheels = [j for j in (2 * b, 2 * b + 1) if self.ready[j]]
         exc = max((creep[j] - lim for j in wheels), default=-math.inf)
         cmax = max((creep[j] for j in wheels), default=0.0)
@@ -556,7 +557,7 @@ class FloatAdaptive(FloatCore):
         for j in wheels:
             for x, lim_x, eps in (
                 (creep[j], lim, ce),
-                (creep[j], tmin / 2, ce),
+                (creep[j], gate, ce),
                 (creep[j] - lim, -lim / 4, ce),
                 (creep[j] - lim, -lim / 2, ce),
                 (creep[j] - lim, lim, ce),
@@ -565,7 +566,7 @@ class FloatAdaptive(FloatCore):
                 (rel[j], reacc_dv, de),
             ):
                 self._near(x, lim_x, eps)
-        sliding = [j for j in wheels if rel[j] < -slide_dv and creep[j] > tmin / 2]
+        sliding = [j for j in wheels if rel[j] < -slide_dv and creep[j] > gate]
         over = [j for j in wheels if rel[j] <= reacc_dv and (creep[j] > lim or j in sliding)]
         recovering = any(rel[j] > reacc_dv for j in wheels)
         prev = self.prev_mode[b]

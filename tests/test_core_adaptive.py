@@ -570,7 +570,7 @@ def test_near_max_leaves_a_lost_slow_step_within_the_safety_timer() -> None:
     st = init(adaptive_cal())
     assert st.safety_ticks == 50 and st.near_max == 30
     assert 1 + 2 + st.near_max + 1 + st.near_max // 2 <= st.safety_ticks - 1
-    assert st.step_runaway == 2 and st.reapply_hold_near == 16
+    assert st.step_runaway == 3 and st.reapply_hold_near == 16
 
 
 def test_near_spacing_doubles_after_a_runaway_a_step_caused_and_restarts_otherwise() -> None:
@@ -584,11 +584,11 @@ def test_near_spacing_doubles_after_a_runaway_a_step_caused_and_restarts_otherwi
         # (mod_active, step_count, near_hold) -> spacing
         ((0, 0, 0), 8),  # from the full application
         ((0, 2, 30), 8),
-        ((1, 2, 0), 16),  # 2 hold ticks after a step: the step's; no spacing yet: 2 x 8
+        ((1, 3, 0), 16),  # 3 hold ticks after a step: the step's; no spacing yet: 2 x 8
         ((1, 0, 8), 16),
-        ((1, 1, 16), 30),  # 32, capped at near_max
-        ((1, 2, 30), 30),
-        ((1, 3, 30), 8),  # 3 hold ticks after the step: the rail's, restart
+        ((1, 2, 16), 30),  # 32, capped at near_max
+        ((1, 3, 30), 30),
+        ((1, 4, 30), 8),  # 4 hold ticks after the step: the rail's, restart
         ((1, 40, 16), 8),
     ]
     for (mod, steps, near), want in cases:
@@ -596,7 +596,7 @@ def test_near_spacing_doubles_after_a_runaway_a_step_caused_and_restarts_otherwi
         assert near_spacing(st, 0) == want, ((mod, steps, near), want)
     # A reading missing 49 ticks ago: the bus may lose commands too, no doubling.
     st.clean_run = 49
-    st.mod_active[0], st.step_count[0], st.near_hold[0] = 1, 2, 16
+    st.mod_active[0], st.step_count[0], st.near_hold[0] = 1, 3, 16
     assert near_spacing(st, 0) == 8
 
 
@@ -647,3 +647,36 @@ def test_a_runaway_two_ticks_after_a_slow_step_doubles_the_next_first_spacing() 
     st.mod_active[0], st.filled[0], st.step_count[0], st.near_hold[0] = 1, 1, 5, 30
     assert modulate(st, 0, creep, 0, lim, 1) == BOGIE_RELEASE
     assert st.near_hold[0] == 16 and st.hold_len[0] == 16
+
+
+def test_a_runaway_from_the_full_application_needs_a_quarter_of_the_lowest_target() -> None:
+    """modulate on crafted ticks: wheelset 0 decelerates 0.2 m/s per tick faster than
+    v_est (twice slide_decel's 0.1 m/s per tick).  At 0.5 % creep (above a quarter of
+    the 1.5 % minimum target, 0.375 %, below half of it, 0.75 %) that is a runaway of
+    a bogie at the full application, not of one that modulates; at 0.3 % it is
+    neither, and at 0.8 % both."""
+    from firmware.adaptive import modulate
+    from firmware.slide_logic import BOGIE_FILL, BOGIE_HOLD, BOGIE_RELEASE
+
+    def decide(creep_pct: float, modulating: int) -> int:
+        st = init(adaptive_cal())
+        for j in range(6):
+            st.ready[j] = 1
+            st.fresh[j] = 1
+            st.wheel_dv[j] = 0
+        st.wheel_dv[0] = -round(0.2 * 65536)
+        st.clean_run = 255
+        st.mod_active[0], st.filled[0] = modulating, 1
+        st.p_est[0] = round((3.6 if modulating == 0 else 2.0) * 65536)
+        st.hold_len[0] = 16
+        creep = [0] * 6
+        creep[0] = round(creep_pct / 100 * 65536)
+        lim = st.target[0] + st.learned_margin  # 4.5 %: every creep here is below it
+        return modulate(st, 0, creep, 0, lim, 1)
+
+    assert decide(0.5, 0) == BOGIE_RELEASE
+    assert decide(0.5, 1) == BOGIE_HOLD  # modulating, no runaway: a hold tick
+    assert decide(0.3, 0) == BOGIE_FILL
+    assert decide(0.3, 1) == BOGIE_HOLD
+    assert decide(0.8, 0) == BOGIE_RELEASE
+    assert decide(0.8, 1) == BOGIE_RELEASE

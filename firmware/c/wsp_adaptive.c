@@ -264,11 +264,13 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     int32_t p;
     int64_t slip;
     int64_t aim;
+    int32_t gate; /* the creep a runaway must also show (adaptive.modulate) */
     int j;
     if (active == 0u) {
         v->mod_active[b] = 0;
         return WSP_BOGIE_OFF;
     }
+    gate = wsp_floor_shr(c->target_min, v->mod_active[b] != 0 ? 1u : 2u);
     for (j = 2 * b; j < 2 * b + 2; j++) {
         if (v->ready[j] != 0) {
             int32_t cj = creep[j];
@@ -288,7 +290,7 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
                 }
             }
             slide_j = 0;
-            if (r < -(int64_t)c->slide_dv && cj > wsp_floor_shr(c->target_min, 1)) {
+            if (r < -(int64_t)c->slide_dv && cj > gate) {
                 slide_j = 1;
             }
             sliding += slide_j;
