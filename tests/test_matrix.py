@@ -262,8 +262,10 @@ def test_ctrl_c_stops_the_command_cleanly_and_resume_finishes(pool_run, tmp_path
     import psutil
 
     out = tmp_path / "run"
-    argv = ["matrix", "--matrix", "smoke", "--sample", "3", "--seed", "4", "--out", str(out),
-            "--controller", CONTROLLERS]  # fmt: skip
+    # The whole smoke matrix: after its second row, far more runs are left than the
+    # 50 ms poll below takes, so the signal always finds the command still running.
+    argv = ["matrix", "--matrix", "smoke", "--out", str(out), "--controller", CONTROLLERS]
+    n_runs = 3 * len(SPEC.cases())
     proc = subprocess.Popen(
         [sys.executable, "-m", "hil.cli", *argv, "--workers", "2", "--no-figures"],
         stdout=subprocess.PIPE,
@@ -292,10 +294,10 @@ def test_ctrl_c_stops_the_command_cleanly_and_resume_finishes(pool_run, tmp_path
     _, alive = psutil.wait_procs(children, timeout=30)
     assert not alive
     rows_before = _csv_rows(out / "results.csv")
-    assert 2 <= len(rows_before) < 9
+    assert 2 <= len(rows_before) < n_runs
     assert wsp_main([*argv, "--workers", "2", "--no-figures", "--resume"]) == 0
     rows = _csv_rows(out / "results.csv")
-    assert rows[: len(rows_before)] == rows_before and len(rows) == 9
+    assert rows[: len(rows_before)] == rows_before and len(rows) == n_runs
     want = {_key(r): r for r in pool_run[1].rows}
     for r in read_results(out / "results.csv"):
         assert r == want[_key(r)]
