@@ -80,7 +80,11 @@ Modulation per bogie, from creep and from each wheelset's speed change against v
   when ``p_est`` is back within half a table step of the full application;
 - a hold never reaches the safety timer (``safety_ticks`` out of fill would inhibit
   the bogie until standstill, its wheels then locking on low rail): on the tick that
-  would be the timer's last, the bogie fills for one tick instead (a step);
+  would be the timer's last, the bogie fills for one tick instead (a step); while a
+  reading has been missing within the safety timer (``clean_run``), already after
+  half the timer less a tick: a bus that loses readings loses valve commands too,
+  and with one such step lost, the hold before it and the one after it together
+  still end before the timer;
 - anticipation: when a bogie's wheels run away from the full application, every
   other bogie still at it releases ``anticipate`` ticks (``prevent``) and then
   re-applies as after a runaway from the pressure that leaves: the rail that did it
@@ -92,10 +96,9 @@ Missing readings.  A bogie with a wheelset left out on a tick is passive (OFF, t
 brake applies; firmware.safety), except while it modulates when the wheelset's reading
 is only missing (not judged faulty) and its last speed is still held (firmware.
 wheel_speed: at most ``max_gap_ticks``, 0.8 s): the bogie then holds (``awaited``),
-its modulation left as it was (step_count counts the tick as a hold tick), or, once
-out of fill for half the safety timer, fills one tick (a step): on a bus that loses
-readings it may lose valve commands too, and a lost fill tick then still leaves time
-for another before the safety timer.  Filling
+its modulation left as it was (step_count counts the tick as a hold tick), until the
+hold's fill step at half the safety timer less a tick (above: a missing reading
+resets ``clean_run``).  Filling
 a modulating bogie at each lost frame would re-apply it by a whole fill tick each
 time, and with frames lost at random (a bus at 20 % loss leaves one of a bogie's two
 readings out on a third of the ticks) its wheels lock; holding neither vents nor fills
@@ -249,11 +252,13 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
             unusable |= (found & WHEEL_FAULTY_MASK) >> WHEEL_FAULTY_SHIFT
             bad = 1 if unusable & (3 << a) else 0
             hold_limit = st.safety_ticks - 1  # a break before the safety timer
+            if st.clean_run < st.safety_ticks:
+                # A reading missing within the safety timer: the bus may lose this
+                # break too, and the next one still comes before the timer.
+                hold_limit = (st.safety_ticks >> 1) - 1
             if bad != 0 and active != 0 and awaited(st, b, unusable) != 0:
-                # A reading missing while the bogie modulates: hold until it is back,
-                # or fill one tick (a step) once out of fill for half the safety timer.
+                # A reading missing while the bogie modulates: hold until it is back.
                 bad = 0
-                hold_limit = st.safety_ticks >> 1
                 mode = BOGIE_HOLD
                 if st.step_count[b] < STEP_MAX:
                     st.step_count[b] += 1

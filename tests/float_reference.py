@@ -336,8 +336,8 @@ class FloatAdaptive(FloatCore):
     reference): no plausibility judgements, no safety timer; the logic's own fill tick
     before the timer would end a hold is modelled (it counts the ticks out of fill), and
     so is a missing reading (valid != 1): the bogie holds while it modulates and the
-    wheelset's last speed is held (fills one tick once out of fill for half the safety
-    timer), else it is passive (OFF).  Written from the module
+    wheelset's last speed is held, else it is passive (OFF); with a reading missing
+    within the safety timer a hold ends after half of it less a tick.  Written from the module
     documentation, sharing no code with firmware."""
 
     def __init__(
@@ -434,8 +434,10 @@ class FloatAdaptive(FloatCore):
             lim = self.target[b] + margin
             gone = [j for j in (2 * b, 2 * b + 1) if valids[j] != 1]
             awaited = bool(gone) and active and self.mod[b] and all(self.ready[j] for j in gone)
-            if awaited and self.out_run[b] >= safety_ticks // 2:
-                m, self.steps[b] = BOGIE_FILL, 0  # out of fill for half the safety timer
+            # a reading missing within the safety timer: holds break at half of it less one
+            limit = safety_ticks - 1 if self.clean_run >= safety_ticks else safety_ticks // 2 - 1
+            if awaited and self.out_run[b] >= limit:
+                m, self.steps[b] = BOGIE_FILL, 0  # the awaited hold's fill step
             elif awaited:  # a reading missing while modulating: hold until it is back
                 m = BOGIE_HOLD
                 self.steps[b] = min(255, self.steps[b] + 1)
@@ -444,7 +446,7 @@ class FloatAdaptive(FloatCore):
                 m = self._anticipate(
                     b, self._modulate(b, out.creep, dv, dv_est, lim, active), at_full
                 )
-            if m == BOGIE_HOLD and self.out_run[b] >= safety_ticks - 1:
+            if m == BOGIE_HOLD and self.out_run[b] >= limit:
                 m, self.steps[b] = BOGIE_FILL, 0  # the break before the safety timer
             if gone and active and not awaited:
                 m, self.mod[b] = BOGIE_OFF, False  # passive: a wheelset left out

@@ -393,6 +393,7 @@ def test_a_hold_is_broken_by_one_fill_tick_before_the_safety_timer() -> None:
             st.p_slip[0] = round(2.2 * 65536)
             st.hold_len[0] = 40
             st.step_count[0] = 0
+            st.clean_run = 255  # every reading arrived for longer than the timer
         elif k > 2:
             modes.append(out.bogie_state[0])
             faults |= out.faults
@@ -511,11 +512,11 @@ def test_a_missing_reading_while_modulating_holds_for_at_most_max_gap_ticks() ->
 def test_readings_missing_on_every_other_tick_fill_once_out_of_fill_half_the_timer() -> None:
     """Bogie 0 holds at the peak (it creeps 3 %, above half the 4 % target: no slow
     step), and its wheelset 1 gives no reading on every even tick from tick 4.  Each
-    missing tick is a hold too, until the bogie has been out of fill for half the
-    safety timer (25 ticks): the next missing tick is one fill tick instead (a valve
-    command lost on such a bus then still leaves time for another before the timer).
-    Out of fill from tick 3 (index 0), 25 ticks are reached before tick 28 (even):
-    the fill is at index 25; then 25 more before tick 54: index 51, and so every 26."""
+    missing tick is a hold too; with a reading missing within the safety timer, a
+    hold ends in one fill tick once out of fill for half the timer less a tick (24
+    ticks: a valve command lost on such a bus then still leaves time for another
+    before the timer).  Out of fill from tick 3 (index 0), 24 ticks are reached at
+    index 24, and then every 25."""
     cal = adaptive_cal()
     safety_ticks = round(cal.safety_timer_s / cal.tick_period_s)  # 50
     v = 20.0
@@ -528,7 +529,7 @@ def test_readings_missing_on_every_other_tick_fill_once_out_of_fill_half_the_tim
     fills = [i for i, g in enumerate(got) if g == FILL]
     assert faults & SAFETY_TIMER == 0
     assert all(g == HOLD for i, g in enumerate(got) if i not in fills)
-    assert fills == [25, 51, 77, 103, 129], fills
+    assert fills == [24, 49, 74, 99, 124, 149], fills
 
 
 def test_a_missing_reading_while_not_modulating_leaves_the_bogie_in_fill() -> None:

@@ -112,11 +112,14 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
             unusable |= (found & WSP_WHEEL_FAULTY_MASK) >> WSP_WHEEL_FAULTY_SHIFT;
             bad = (unusable & (3u << a)) ? 1u : 0u;
             hold_limit = (int32_t)c->safety_ticks - 1; /* a break before the safety timer */
+            if (v->clean_run < c->safety_ticks) {
+                /* A reading missing within the safety timer: the bus may lose this
+                 * break too, and the next one still comes before the timer. */
+                hold_limit = (int32_t)(c->safety_ticks >> 1) - 1;
+            }
             if (bad != 0u && active != 0u && wsp_awaited(st, b, unusable) != 0u) {
-                /* A reading missing while the bogie modulates: hold until it is back,
-                 * or fill one tick (a step) once out of fill for half the safety timer. */
+                /* A reading missing while the bogie modulates: hold until it is back. */
                 bad = 0;
-                hold_limit = (int32_t)(c->safety_ticks >> 1);
                 mode = WSP_BOGIE_HOLD;
                 if (v->step_count[b] < WSP_AD_STEP_MAX) {
                     v->step_count[b] = (uint8_t)(v->step_count[b] + 1u);
