@@ -25,7 +25,7 @@ from firmware.faults import (
     WHEEL_FAULTY_MASK,
 )
 from firmware.fixed import WHEEL_FACTOR_ONE
-from firmware.state import CoreInputs, CoreOutputs
+from firmware.state import CoreInputs, CoreOutputs, CoreState
 from plant_sim.params import WagonParams
 from plant_sim.scenario import Scenario
 
@@ -619,6 +619,23 @@ def test_clean_run_counts_ticks_with_every_reading_and_restarts_on_a_missing_one
     assert got[10 + 255] == 255 and got[-1] == 255
 
 
+def _runaway_state(creep_pct: float) -> tuple[CoreState, list[int]]:
+    """A default-calibration state whose six wheelsets are measured and trusted, with
+    wheelset 0 decelerating 0.2 m/s per tick faster than v_est (twice slide_decel's
+    0.1 m/s per tick) and no reading missing; and the creep per wheelset (Q16), 0
+    except wheelset 0's ``creep_pct``."""
+    st = init(adaptive_cal())
+    for j in range(6):
+        st.ready[j] = 1
+        st.fresh[j] = 1
+        st.wheel_dv[j] = 0
+    st.wheel_dv[0] = -round(0.2 * 65536)
+    st.clean_run = 255
+    creep = [0] * 6
+    creep[0] = round(creep_pct / 100 * 65536)
+    return st, creep
+
+
 def test_a_runaway_two_ticks_after_a_slow_step_doubles_the_next_first_spacing() -> None:
     """modulate on a crafted tick: bogie 0 modulates after a fill step two hold ticks ago
     (filled, step_count 2) and its wheelset 0 now decelerates 0.2 m/s per tick faster
@@ -628,16 +645,8 @@ def test_a_runaway_two_ticks_after_a_slow_step_doubles_the_next_first_spacing() 
     from firmware.adaptive import modulate
     from firmware.slide_logic import BOGIE_RELEASE
 
-    st = init(adaptive_cal())
-    for j in range(6):
-        st.ready[j] = 1
-        st.fresh[j] = 1
-        st.wheel_dv[j] = 0
-    st.wheel_dv[0] = -round(0.2 * 65536)
-    creep = [0] * 6
-    creep[0] = round(0.02 * 65536)
+    st, creep = _runaway_state(2.0)
     st.mod_active[0], st.filled[0], st.step_count[0], st.near_hold[0] = 1, 1, 2, 16
-    st.clean_run = 255  # no reading missing
     st.p_est[0] = round(2.5 * 65536)
     lim = st.target[0] + st.band_margin  # 4 % + 3 %: the 2 % creep is below it
     mode = modulate(st, 0, creep, 0, lim, 1)
@@ -660,18 +669,10 @@ def test_a_runaway_from_the_full_application_needs_a_quarter_of_the_lowest_targe
     from firmware.slide_logic import BOGIE_FILL, BOGIE_HOLD, BOGIE_RELEASE
 
     def decide(creep_pct: float, modulating: int) -> int:
-        st = init(adaptive_cal())
-        for j in range(6):
-            st.ready[j] = 1
-            st.fresh[j] = 1
-            st.wheel_dv[j] = 0
-        st.wheel_dv[0] = -round(0.2 * 65536)
-        st.clean_run = 255
+        st, creep = _runaway_state(creep_pct)
         st.mod_active[0], st.filled[0] = modulating, 1
         st.p_est[0] = round((3.6 if modulating == 0 else 2.0) * 65536)
         st.hold_len[0] = 16
-        creep = [0] * 6
-        creep[0] = round(creep_pct / 100 * 65536)
         lim = st.target[0] + st.learned_margin  # 4.5 %: every creep here is below it
         return modulate(st, 0, creep, 0, lim, 1)
 
