@@ -156,11 +156,15 @@ class Calibration:
     paper sec. 2): the source of the core's cylinder-pressure model."""
     cylinder_volume_l: tuple[float, ...] = (16.0, 13.0, 16.0)
     """L, the air volume of each bogie's cylinders (docs/physics.md, "Cylinders")."""
-    valve_conductance_dm3_s_bar: float = 10.0
-    """dm^3/(s bar), ISO 6358 sonic conductance C of the WSP valves (docs/physics.md,
-    "Valve flow (ISO 6358)")."""
+    no_valve_conductance_dm3_s_bar: float = 10.0
+    """dm^3/(s bar), ISO 6358 sonic conductance C of the NO (hold) valve, the fill
+    path: it sets the pressure step of one fill tick (docs/physics.md, "Valve flow
+    (ISO 6358)")."""
+    nc_valve_conductance_dm3_s_bar: float = 10.0
+    """dm^3/(s bar), ISO 6358 sonic conductance C of the NC (dump) valve, the vent
+    path: it sets the pressure step of one release tick (same section)."""
     valve_critical_ratio: float = 0.3
-    """ISO 6358 critical pressure ratio b of the WSP valves (same section)."""
+    """ISO 6358 critical pressure ratio b of both WSP valves (same section)."""
 
 
 # (section, key, kind, low, high, hint).  kind: "int", "float", "floats".
@@ -214,7 +218,8 @@ _OPTIONAL: tuple[tuple[str, str, str, float, float, str], ...] = (
     ("adaptive", "anticipate_release_ticks", "int", 0, 10, "a whole number of ticks, e.g. 2"),
     ("adaptive", "cylinder_full_bar_g", "float", 0.5, 10.0, "a gauge pressure in bar, e.g. 3.6"),
     ("adaptive", "cylinder_volume_l", "floats", 1.0, 100.0, "three volumes in litres, e.g. 16.0"),
-    ("adaptive", "valve_conductance_dm3_s_bar", "float", 0.5, 100.0, "dm^3/(s bar), e.g. 10.0"),
+    ("adaptive", "no_valve_conductance_dm3_s_bar", "float", 0.5, 100.0, "dm^3/(s bar), e.g. 10.0"),
+    ("adaptive", "nc_valve_conductance_dm3_s_bar", "float", 0.5, 100.0, "dm^3/(s bar), e.g. 10.0"),
     ("adaptive", "valve_critical_ratio", "float", 0.05, 0.9, "a pressure ratio, e.g. 0.3"),
 )
 _ATTR = {("adaptive", "a_min_mps2"): "a_min_mps2_adaptive"}

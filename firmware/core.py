@@ -193,9 +193,10 @@ def _init_pressure_model(st: CoreState, cal: Calibration) -> None:
     one tick of fill (from a source at the full application through the NO valve) and
     of one tick of release (to the atmosphere through the NC valve), both by the ISO
     6358 law: a cylinder of volume V (L) behind a valve of sonic conductance C
-    (dm^3/(s bar)) changes its absolute pressure at p_up * phi(p_down / p_up) / tau with
-    tau = V / C (isothermal, at the standard reference temperature), phi = 1 while
-    choked (ratio <= b), sqrt(1 - ((ratio - b) / (1 - b))^2) above.  Integrated over
+    (dm^3/(s bar); the NO valve's for fill, the NC valve's for release) changes its
+    absolute pressure at p_up * phi(p_down / p_up) / tau with tau = V / C (isothermal,
+    at the standard reference temperature), phi = 1 while choked (ratio <= b),
+    sqrt(1 - ((ratio - b) / (1 - b))^2) above.  Integrated over
     the tick in PRESS_SUBSTEPS Euler steps.
     """
     dt = cal.tick_period_s
@@ -206,12 +207,13 @@ def _init_pressure_model(st: CoreState, cal: Calibration) -> None:
     st.p_seg = max(1, st.p_full // PRESS_SEGS)
     st.p_end = st.p_full - st.p_seg // 2
     for b in range(N_BOGIES):
-        tau = cal.cylinder_volume_l[b] / cal.valve_conductance_dm3_s_bar
+        tau_fill = cal.cylinder_volume_l[b] / cal.no_valve_conductance_dm3_s_bar
+        tau_vent = cal.cylinder_volume_l[b] / cal.nc_valve_conductance_dm3_s_bar
         for k in range(PRESS_POINTS):
             p0 = k * st.p_seg / q
             i = b * PRESS_POINTS + k
-            st.fill_step[i] = to_fixed(_tick_change(p0, full, tau, dt, b_crit, True), q)
-            st.vent_step[i] = to_fixed(_tick_change(p0, full, tau, dt, b_crit, False), q)
+            st.fill_step[i] = to_fixed(_tick_change(p0, full, tau_fill, dt, b_crit, True), q)
+            st.vent_step[i] = to_fixed(_tick_change(p0, full, tau_vent, dt, b_crit, False), q)
 
 
 def _iso_phi(ratio: float, b_crit: float) -> float:

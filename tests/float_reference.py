@@ -279,7 +279,8 @@ class AdaptiveParams:
     a_min_modulating_mps2: float = -0.8
     cylinder_full_bar_g: float = 3.6
     cylinder_volume_l: tuple[float, ...] = (16.0, 13.0, 16.0)
-    valve_conductance_dm3_s_bar: float = 10.0
+    no_valve_conductance_dm3_s_bar: float = 10.0
+    nc_valve_conductance_dm3_s_bar: float = 10.0
     valve_critical_ratio: float = 0.3
     safety_timer_s: float = 5.0
 
@@ -317,11 +318,12 @@ class PressureModel:
         self.fill: list[list[float]] = []
         self.vent: list[list[float]] = []
         for vol in p.cylinder_volume_l:
-            tau = vol / p.valve_conductance_dm3_s_bar
+            tau_no = vol / p.no_valve_conductance_dm3_s_bar  # the fill path
+            tau_nc = vol / p.nc_valve_conductance_dm3_s_bar  # the vent path
             pts = [k * self.seg for k in range(self.SEGS + 1)]
             b = p.valve_critical_ratio
-            self.fill.append([iso_tick_change(x, self.full, tau, tick_s, b, True) for x in pts])
-            self.vent.append([iso_tick_change(x, self.full, tau, tick_s, b, False) for x in pts])
+            self.fill.append([iso_tick_change(x, self.full, tau_no, tick_s, b, True) for x in pts])
+            self.vent.append([iso_tick_change(x, self.full, tau_nc, tick_s, b, False) for x in pts])
 
     def step_of(self, table: list[float], p: float) -> float:
         k = min(self.SEGS, int(max(0.0, p) / self.seg))

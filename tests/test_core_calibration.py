@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from firmware.calibration import Calibration, CalibrationError, load_calibration
+from firmware.calibration import DEFAULT_PATH, Calibration, CalibrationError, load_calibration
 from firmware.core import init
 
 GOOD = """
@@ -131,3 +131,39 @@ def test_missing_file(tmp_path: Path) -> None:
         load_calibration(p)
     assert "cannot be read" in str(info.value) and str(p) in str(info.value)
     assert info.value.__suppress_context__
+
+
+def test_the_two_wsp_valves_are_calibrated_apart_and_the_old_single_key_is_named(
+    tmp_path: Path,
+) -> None:
+    """[adaptive] gives the NO (fill) and NC (vent) valves' conductances; a file with
+    the single valve key of older calibrations is told which keys replace it."""
+    text = DEFAULT_PATH.read_text()
+    assert "no_valve_conductance_dm3_s_bar = 10.0" in text
+    p = tmp_path / "valves.toml"
+    p.write_text(
+        text.replace(
+            "no_valve_conductance_dm3_s_bar = 10.0", "no_valve_conductance_dm3_s_bar = 4.0"
+        )
+    )
+    cal = load_calibration(p)
+    assert (cal.no_valve_conductance_dm3_s_bar, cal.nc_valve_conductance_dm3_s_bar) == (4.0, 10.0)
+    p.write_text(
+        text.replace(
+            "no_valve_conductance_dm3_s_bar = 10.0", "no_valve_conductance_dm3_s_bar = 0.1"
+        )
+    )
+    with pytest.raises(CalibrationError) as info:
+        load_calibration(p)
+    assert info.value.field == "adaptive.no_valve_conductance_dm3_s_bar"
+    assert "out of range" in str(info.value)
+    two = "no_valve_conductance_dm3_s_bar = 10.0\nnc_valve_conductance_dm3_s_bar = 10.0"
+    old = text.replace(two, "valve_conductance_dm3_s_bar = 10.0")
+    assert old != text
+    p.write_text(old)
+    with pytest.raises(CalibrationError) as info:
+        load_calibration(p)
+    assert info.value.field == "adaptive.valve_conductance_dm3_s_bar"
+    assert "unknown field" in str(info.value) and "no_valve_conductance_dm3_s_bar" in str(
+        info.value
+    )

@@ -13,7 +13,7 @@ import dataclasses
 import math
 
 from firmware.adaptive import anticipate, modulate, press_step, track_pressure
-from firmware.calibration import DEFAULT_PATH, load_calibration
+from firmware.calibration import DEFAULT_PATH, Calibration, load_calibration
 from firmware.core import init
 from firmware.fixed import PRESS_SEGS, Q16_ONE
 from firmware.slide_logic import BOGIE_FILL, BOGIE_HOLD, BOGIE_RELEASE
@@ -28,12 +28,22 @@ def core(**changes: object) -> CoreState:
     return init(cal)
 
 
+def _valves(no_c: float, nc_c: float) -> tuple[CoreState, Calibration]:
+    """The default calibration with NO and NC valves of other conductances, and its core."""
+    cal = dataclasses.replace(
+        load_calibration(DEFAULT_PATH),
+        no_valve_conductance_dm3_s_bar=no_c,
+        nc_valve_conductance_dm3_s_bar=nc_c,
+    )
+    return init(cal), cal
+
+
 def test_fill_step_from_empty_is_the_choked_rate_over_one_tick() -> None:
-    st = core()
-    cal = load_calibration(DEFAULT_PATH)
+    """The fill table follows the NO (fill-path) valve's conductance, not the NC's."""
+    st, cal = _valves(5.0, 20.0)
     src = cal.cylinder_full_bar_g + P_ATM
     for b in range(3):
-        tau = cal.cylinder_volume_l[b] / cal.valve_conductance_dm3_s_bar
+        tau = cal.cylinder_volume_l[b] / 5.0
         # Choked for the whole tick: the cylinder stays below b * src (checked here).
         rise = src / tau * cal.tick_period_s
         assert P_ATM + rise <= cal.valve_critical_ratio * src
@@ -41,11 +51,11 @@ def test_fill_step_from_empty_is_the_choked_rate_over_one_tick() -> None:
 
 
 def test_vent_step_from_full_is_the_choked_exponential_over_one_tick() -> None:
-    st = core()
-    cal = load_calibration(DEFAULT_PATH)
+    """The vent table follows the NC (vent-path) valve's conductance, not the NO's."""
+    st, cal = _valves(20.0, 5.0)
     p0 = cal.cylinder_full_bar_g + P_ATM
     for b in range(3):
-        tau = cal.cylinder_volume_l[b] / cal.valve_conductance_dm3_s_bar
+        tau = cal.cylinder_volume_l[b] / 5.0
         p1 = p0 * math.exp(-cal.tick_period_s / tau)
         assert P_ATM / p1 <= cal.valve_critical_ratio  # choked all the tick
         got = st.vent_step[b * PRESS_POINTS + PRESS_SEGS] / BAR
@@ -265,7 +275,7 @@ def test_a_runaway_from_the_full_application_arms_the_other_bogies_at_it() -> No
     assert list(st.prevent) == [0, 2, 0]
     # Bogie 1 releases twice although its own wheels would fill, then fills.
     p0 = cal.cylinder_full_bar_g + P_ATM
-    tau = cal.cylinder_volume_l[1] / cal.valve_conductance_dm3_s_bar
+    tau = cal.cylinder_volume_l[1] / cal.nc_valve_conductance_dm3_s_bar
     first_vent = p0 - p0 * math.exp(-cal.tick_period_s / tau)  # choked, as above
     modes = []
     for _ in range(3):

@@ -80,7 +80,8 @@ def cases(draw: hs.DrawFn) -> Case:
         a_min_modulating_mps2=draw(hs.floats(-10.0, -0.01)),
         cylinder_full_bar_g=draw(hs.sampled_from([0.5, 3.6, 10.0])),
         cylinder_volume_l=tuple(draw(hs.sampled_from([1.0, 13.0, 100.0])) for _ in range(3)),
-        valve_conductance_dm3_s_bar=draw(hs.sampled_from([0.5, 10.0, 100.0])),
+        no_valve_conductance_dm3_s_bar=draw(hs.sampled_from([0.5, 5.0, 10.0, 100.0])),
+        nc_valve_conductance_dm3_s_bar=draw(hs.sampled_from([0.5, 10.0, 100.0])),
         valve_critical_ratio=draw(hs.sampled_from([0.05, 0.3, 0.9])),
     )
     one = 1 << 24
