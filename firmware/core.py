@@ -196,8 +196,8 @@ def _init_pressure_model(st: CoreState, cal: Calibration) -> None:
     (dm^3/(s bar); the NO valve's for fill, the NC valve's for release) changes its
     absolute pressure at p_up * phi(p_down / p_up) / tau with tau = V / C (isothermal,
     at the standard reference temperature), phi = 1 while choked (ratio <= b),
-    sqrt(1 - ((ratio - b) / (1 - b))^2) above.  Integrated over
-    the tick in PRESS_SUBSTEPS Euler steps.
+    sqrt(1 - ((ratio - b) / (1 - b))^2) above.  Integrated over the tick in
+    PRESS_SUBSTEPS Euler steps.
     """
     dt = cal.tick_period_s
     q = float(PRESS_ONE_BAR)

@@ -137,7 +137,8 @@ def test_the_two_wsp_valves_are_calibrated_apart_and_the_old_single_key_is_named
     tmp_path: Path,
 ) -> None:
     """[adaptive] gives the NO (fill) and NC (vent) valves' conductances; a file with
-    the single valve key of older calibrations is told which keys replace it."""
+    the single valve key of older calibrations is refused, and the fix it is given
+    names the new keys."""
     text = DEFAULT_PATH.read_text()
     assert "no_valve_conductance_dm3_s_bar = 10.0" in text
     p = tmp_path / "valves.toml"
