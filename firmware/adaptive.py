@@ -236,6 +236,11 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
         margin = st.band_margin
         if st.factors_learned != 0 or st.learn_ticks >= TRUST_TICKS:
             margin = st.learned_margin
+        hold_limit = st.safety_ticks - 1  # a break before the safety timer
+        if st.clean_run < st.safety_ticks:
+            # A reading missing within the safety timer: the bus may lose this break
+            # too, and the next one still comes before the timer.
+            hold_limit = (st.safety_ticks >> 1) - 1
         b = 0
         while b < N_BOGIES:
             a = 2 * b
@@ -251,11 +256,6 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
             faults |= found
             unusable |= (found & WHEEL_FAULTY_MASK) >> WHEEL_FAULTY_SHIFT
             bad = 1 if unusable & (3 << a) else 0
-            hold_limit = st.safety_ticks - 1  # a break before the safety timer
-            if st.clean_run < st.safety_ticks:
-                # A reading missing within the safety timer: the bus may lose this
-                # break too, and the next one still comes before the timer.
-                hold_limit = (st.safety_ticks >> 1) - 1
             if bad != 0 and active != 0 and awaited(st, b, unusable) != 0:
                 # A reading missing while the bogie modulates: hold until it is back.
                 bad = 0

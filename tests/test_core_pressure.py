@@ -13,7 +13,7 @@ import dataclasses
 import math
 
 from firmware.adaptive import anticipate, modulate, press_step, track_pressure
-from firmware.calibration import DEFAULT_PATH, Calibration, load_calibration
+from firmware.calibration import DEFAULT_PATH, load_calibration
 from firmware.core import init
 from firmware.fixed import PRESS_SEGS, Q16_ONE
 from firmware.slide_logic import BOGIE_FILL, BOGIE_HOLD, BOGIE_RELEASE
@@ -28,19 +28,10 @@ def core(**changes: object) -> CoreState:
     return init(cal)
 
 
-def _valves(no_c: float, nc_c: float) -> tuple[CoreState, Calibration]:
-    """The default calibration with NO and NC valves of other conductances, and its core."""
-    cal = dataclasses.replace(
-        load_calibration(DEFAULT_PATH),
-        no_valve_conductance_dm3_s_bar=no_c,
-        nc_valve_conductance_dm3_s_bar=nc_c,
-    )
-    return init(cal), cal
-
-
 def test_fill_step_from_empty_is_the_choked_rate_over_one_tick() -> None:
     """The fill table follows the NO (fill-path) valve's conductance, not the NC's."""
-    st, cal = _valves(5.0, 20.0)
+    st = core(no_valve_conductance_dm3_s_bar=5.0, nc_valve_conductance_dm3_s_bar=20.0)
+    cal = load_calibration(DEFAULT_PATH)
     src = cal.cylinder_full_bar_g + P_ATM
     for b in range(3):
         tau = cal.cylinder_volume_l[b] / 5.0
@@ -52,7 +43,8 @@ def test_fill_step_from_empty_is_the_choked_rate_over_one_tick() -> None:
 
 def test_vent_step_from_full_is_the_choked_exponential_over_one_tick() -> None:
     """The vent table follows the NC (vent-path) valve's conductance, not the NO's."""
-    st, cal = _valves(20.0, 5.0)
+    st = core(no_valve_conductance_dm3_s_bar=20.0, nc_valve_conductance_dm3_s_bar=5.0)
+    cal = load_calibration(DEFAULT_PATH)
     p0 = cal.cylinder_full_bar_g + P_ATM
     for b in range(3):
         tau = cal.cylinder_volume_l[b] / 5.0

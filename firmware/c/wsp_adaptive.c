@@ -95,8 +95,14 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
     } else {
         uint32_t active = (v_est < c->cutoff) ? 0u : 1u;
         int32_t margin = c->band_margin;
+        int32_t hold_limit = (int32_t)c->safety_ticks - 1; /* a break before the safety timer */
         if (v->factors_learned != 0 || v->learn_ticks >= WSP_AD_TRUST_TICKS) {
             margin = c->learned_margin;
+        }
+        if (v->clean_run < c->safety_ticks) {
+            /* A reading missing within the safety timer: the bus may lose this break
+             * too, and the next one still comes before the timer. */
+            hold_limit = (int32_t)(c->safety_ticks >> 1) - 1;
         }
         for (b = 0; b < WSP_N_BOGIES; b++) {
             int a = 2 * b;
@@ -107,16 +113,9 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
             uint32_t mode;
             uint32_t at_full;
             uint32_t bad;
-            int32_t hold_limit;
             faults |= found;
             unusable |= (found & WSP_WHEEL_FAULTY_MASK) >> WSP_WHEEL_FAULTY_SHIFT;
             bad = (unusable & (3u << a)) ? 1u : 0u;
-            hold_limit = (int32_t)c->safety_ticks - 1; /* a break before the safety timer */
-            if (v->clean_run < c->safety_ticks) {
-                /* A reading missing within the safety timer: the bus may lose this
-                 * break too, and the next one still comes before the timer. */
-                hold_limit = (int32_t)(c->safety_ticks >> 1) - 1;
-            }
             if (bad != 0u && active != 0u && wsp_awaited(st, b, unusable) != 0u) {
                 /* A reading missing while the bogie modulates: hold until it is back. */
                 bad = 0;
