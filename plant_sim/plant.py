@@ -20,8 +20,9 @@ Integrator, fixed step h (scenario `run.time_step_s`):
 - vehicle: explicit Euler (its time constant is seconds), trapezoidal distance.
 At standstill the last step is cut at the zero crossing of v.
 
-In `ideal` mode there are no valves and no wheel dynamics: each wheelset's force
-is min(brake demand, peak adhesion at the current speed), the physical limit.
+In `ideal` mode there are no valves and no wheel slide: each wheelset rolls with the
+vehicle and its force is min(brake demand less what decelerates its own rotation,
+peak adhesion at the current speed), the physical limit.
 """
 
 from __future__ import annotations
@@ -343,20 +344,55 @@ class Plant:
                 self.recharged_kg += flow
 
     def _wheel_forces_ideal(self) -> float:
-        """Ideal: every wheelset at min(demand, peak adhesion). Returns total force."""
-        total = 0.0
+        """Ideal: every wheelset rolls with the vehicle (omega R = v (1 - s), no slide)
+        and delivers the most the brake and the rail allow. Returns the total force.
+
+        A rolling wheelset's rail force follows from eq (3) with omega' = -a / R: the
+        brake demand T_b / R less J a / R^2, the part of the brake torque that
+        decelerates the wheelset's own rotation (a its share of the wagon's rotating
+        mass, about 2.1 % of the loaded and 7.4 % of the empty wagon's), at most the
+        peak adhesion force at the current speed. The deceleration a in it is the one
+        those forces and the resistance give: the total is concave and decreasing in
+        a, so Newton's method from a = 0 reaches its root, piecewise linear, in at
+        most one step more than there are wheelsets changing side."""
         v = self.v
+        mass = self.mass
+        res = mass * (self._res_a_mps2 + self._res_c_per_m * v * v)
+        demand = [0.0] * N_WHEELSETS
+        peak = [0.0] * N_WHEELSETS
+        s_peak = [0.0] * N_WHEELSETS
+        k_rot = [0.0] * N_WHEELSETS  # J / R^2 [kg]
         for j in range(N_WHEELSETS):
             b = BOGIE_OF_WHEELSET[j]
             r = self.radius[j]
-            demand = self.i_tot[j] * max(0.0, self.p_cyl_g(b)) / r
-            f_peak, s_peak = self.peaks[self.condition_at(j)].at(v)
-            f_peak *= 2.0  # two wheels
-            f = min(demand, f_peak)
-            s = s_peak * f / f_peak if f_peak > 0 else 0.0  # rising branch, linearised
+            demand[j] = self.i_tot[j] * max(0.0, self.p_cyl_g(b)) / r
+            f_peak, s_pk = self.peaks[self.condition_at(j)].at(v)
+            peak[j] = 2.0 * f_peak  # two wheels
+            s_peak[j] = s_pk
+            k_rot[j] = self.inertia / (r * r)
+        decel = 0.0
+        for _ in range(N_WHEELSETS + 2):
+            excess = res - mass * decel  # g(a) = sum of forces + resistance - m a
+            slope = mass
+            for j in range(N_WHEELSETS):
+                rolling = demand[j] - k_rot[j] * decel
+                if rolling < peak[j]:
+                    excess += rolling
+                    slope += k_rot[j]
+                else:
+                    excess += peak[j]
+            step = excess / slope
+            decel += step
+            if abs(step) <= 1e-12 * (1.0 + abs(decel)):
+                break
+        total = 0.0
+        for j in range(N_WHEELSETS):
+            f = min(demand[j] - k_rot[j] * decel, peak[j])
+            f_pk = peak[j]
+            s = s_peak[j] * f / f_pk if f_pk > 0 else 0.0  # rising branch, linearised
             self.force[j] = f
             self.creep[j] = s
-            self.omega[j] = v * (1.0 - s) / r
+            self.omega[j] = v * (1.0 - s) / self.radius[j]
             total += f
         return total
 

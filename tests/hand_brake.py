@@ -61,12 +61,11 @@ def emergency_stop(
     params: WagonParams,
     v0_mps: float,
     regime: str = "P",
-    rotating_wheelsets: bool = True,
     dt_s: float = 0.001,
     t_max_s: float = 120.0,
 ) -> HandStop:
-    """The stop from ``v0_mps`` (``rotating_wheelsets=False``: the ideal plant's
-    wheelsets, which carry no inertia of their own)."""
+    """The stop from ``v0_mps``, every wheelset rolling with the wagon (its rotating
+    mass J / R^2 decelerated with it)."""
     w, bp, dist, air = params.wagon, params.brake_pipe, params.distributor, params.air
     valve = params.wsp_valve.no
     fill_s = (dist.regime_p if regime == "P" else dist.regime_g).fill_time_s
@@ -90,9 +89,7 @@ def emergency_stop(
         params.rigging.i_tot_middle_m3,
         params.rigging.i_tot_extremity_m3,
     )  # per wheelset of each bogie, two wheelsets per bogie
-    m_eff = w.mass_kg + (
-        6 * w.wheelset_inertia_kgm2 / w.wheel_radius_m**2 if rotating_wheelsets else 0.0
-    )
+    m_eff = w.mass_kg + 6 * w.wheelset_inertia_kgm2 / w.wheel_radius_m**2
     span = bp.running_bar_g - bp.full_service_bar_g
     p_wv = [0.0, 0.0, 0.0]
     p_cyl = [0.0, 0.0, 0.0]  # gauge, Pa

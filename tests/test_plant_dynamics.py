@@ -53,11 +53,11 @@ def test_plant_from_walking_pace_stops_with_finite_numbers(cond, ideal) -> None:
     assert plant.stopped and plant.v == 0.0
     # Resistance alone (0.0128 m/s^2) would stop it in 10.9 s over 0.75 m. The brake,
     # worked out by hand (tests/hand_brake.py: pipe, distributor, cylinder fill, eq 4,
-    # the wheelsets' inertia when they turn), stops it in about 1.1 s over 0.11 m, well
+    # the wheelsets' inertia, ideal or not), stops it in about 1.1 s over 0.11 m, well
     # before adhesion limits anything (peak even on degraded rail, 0.08 x 196 kN, is
     # three times the 5.5 kN demanded at 1 bar). Within 2 %: the hand integration and
     # the plant's 10 ms step differ by a step's timing in a stop that short.
-    hand = emergency_stop(load_params("loaded"), 0.5 / 3.6, rotating_wheelsets=not ideal)
+    hand = emergency_stop(load_params("loaded"), 0.5 / 3.6)
     assert plant.t_stop == pytest.approx(hand.time_s, rel=0.02)
     assert plant.distance_since_brake == pytest.approx(hand.distance_m, rel=0.03)
 
@@ -218,17 +218,19 @@ def test_full_pressure_demand_is_ten_percent_of_wheelset_weight() -> None:
     demand_mid = params.i_tot_m3(2) * 3.6e5 / params.wagon.wheel_radius_m
     assert demand_mid / demand_ext == pytest.approx(0.96, rel=1e-3)  # "differs slightly"
 
-    # In the plant: dry rail, 3.6 bar, the ideal wheelset delivers exactly its demand,
-    # and eq (2) gives the deceleration.
+    # In the plant: dry rail, 3.6 bar, the ideal wheelset rolls with the wagon, so by
+    # eq (3) its rail force is the demand less J a / R^2 (90 / 0.46^2 = 425.33 kg of
+    # rotating mass per wheelset), and eq (2) then decelerates the wagon's 120 t plus
+    # the six wheelsets' 2552.0 kg: a = (demand + resistance) / 122552 kg.
     sc = load_scenario("paper-dry-loaded", max_time_s=15.0)
     plant = Plant(params, sc, ideal=True)
     while not plant.done:
         plant.step()
     assert plant.p_cyl_g(0) == pytest.approx(3.6 * BAR, rel=1e-3)
-    assert plant.force[0] / weight == pytest.approx(0.10, rel=3e-3)
-    assert plant.force[2] / plant.force[0] == pytest.approx(0.96, rel=3e-3)
     total = 4 * 19613.4 + 2 * 0.96 * 19613.4  # 116111 N
     v = plant.v
-    decel = total / 120000.0 + 0.0128 + 2.36e-5 * v * v
+    decel = (total + 120000.0 * (0.0128 + 2.36e-5 * v * v)) / (120000.0 + 6 * 425.33)
     assert -plant.accel == pytest.approx(decel, rel=3e-3)
+    assert plant.force[0] == pytest.approx(19613.4 - 425.33 * decel, rel=3e-3)
+    assert plant.force[2] == pytest.approx(0.96 * 19613.4 - 425.33 * decel, rel=3e-3)
     assert G_MPS2 == 9.80665

@@ -3,6 +3,7 @@ acceptance facts of the plant (no WSP on degraded and dry rail, the ideal limit)
 
 from __future__ import annotations
 
+import dataclasses
 from functools import cache
 from typing import Any
 
@@ -68,9 +69,29 @@ def test_no_wsp_on_dry_rail_is_near_the_limit() -> None:
     hand = emergency_stop(load_params("loaded"), 100 / 3.6)
     assert m["stopping_distance_m"] == pytest.approx(hand.distance_m, rel=0.01)
     assert m["stopping_time_s"] == pytest.approx(hand.time_s, rel=0.01)
-    # The ideal wheelsets carry no inertia of their own: 2 % shorter.
-    ideal = emergency_stop(load_params("loaded"), 100 / 3.6, rotating_wheelsets=False)
-    assert m["ideal_stopping_distance_m"] == pytest.approx(ideal.distance_m, rel=0.01)
+    # Where no wheel slides the ideal reference is this same stop: its wheelsets roll
+    # with the wagon and carry their inertia (without it, the hand stop is 2 % shorter
+    # and a perfect brake would score 0.98).
+    assert m["ideal_stopping_distance_m"] == pytest.approx(hand.distance_m, rel=0.01)
+    assert m["adhesion_utilisation"] == pytest.approx(1.0, abs=0.002)
+
+
+def test_an_empty_wagon_that_does_not_slide_stops_as_the_ideal() -> None:
+    """The empty wagon's six wheelsets are 6 x 90 / 0.46^2 = 2552 kg of rotating mass
+    beside its 34.3 t (7.4 %): a reference without them would score a perfect brake
+    0.94. On dry rail, 100 km/h, no WSP, the weighing valve's 1.143 bar: the stop by
+    hand (tests/hand_brake.py) and the ideal agree with it."""
+    base = load_scenario("paper-dry-loaded")
+    sc = dataclasses.replace(base, wagon="empty")
+    params = load_params("empty")
+    off = run(params, sc, None).series
+    ideal = run(params, sc, None, ideal=True).series
+    m = compute_metrics(off, ideal.stopping_distance_m)
+    assert m["locked_time_s"] == 0.0 and max(m["max_creep"]) < 0.05
+    hand = emergency_stop(params, base.initial_speed_mps)
+    assert off.stopping_distance_m == pytest.approx(hand.distance_m, rel=0.01)
+    assert ideal.stopping_distance_m == pytest.approx(hand.distance_m, rel=0.01)
+    assert m["adhesion_utilisation"] == pytest.approx(1.0, abs=0.003)
 
 
 @pytest.mark.parametrize("name", list_scenarios())
@@ -78,7 +99,10 @@ def test_ideal_is_never_longer_than_off(name) -> None:
     ideal = _run(name, True)
     off = _run(name, False)
     assert ideal.series.stopped and off.series.stopped
-    assert ideal.series.stopping_distance_m <= off.series.stopping_distance_m
+    # Where no wheel slides the two are one stop integrated two ways (the off run's
+    # wheels creep by a few 0.1 %, the ideal's follow the rising branch): within
+    # 0.01 %, the step's rounding.
+    assert ideal.series.stopping_distance_m <= off.series.stopping_distance_m * (1 + 1e-4)
     # The reference is the same brake demand: it cannot beat demand-limited braking,
     # nor brake with no pressure. At most ~1 m/s^2 (10 % of the weight, plus
     # resistance) from v0 after the ~1 s MBP/fill lag: d > v0^2 / (2 * 1.05).
