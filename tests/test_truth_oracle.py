@@ -1,0 +1,87 @@
+"""The truth oracle (hil/truth_oracle.py) keeps to the valves' limits it is meant to
+measure: one command per tick, no hold or release reaching the safety timer, and its
+wheels below the peak (never locked), and it stops shorter than WSP-off on degraded
+rail."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hil.metrics import compute_metrics
+from hil.offline import RunResult, run
+from hil.truth_oracle import run_oracle
+from plant_sim.params import load_params
+from plant_sim.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIO = "paper-degraded-loaded"
+
+
+@cache
+def _runs(timer: float | None) -> tuple[RunResult, RunResult, float]:
+    sc = load_scenario(SCENARIO)
+    params = load_params(sc.wagon)
+    ideal = run(params, sc, None, ideal=True).series.stopping_distance_m
+    return run_oracle(params, sc, safety_timer_s=timer), run(params, sc, None), ideal
+
+
+def _longest_out_of_fill_s(res: RunResult) -> float:
+    s = res.series
+    dt = float(np.median(np.diff(s.t)))
+    out = (s.no_cmd != 0) | (s.nc_cmd != 0)
+    longest = 0
+    for b in range(out.shape[1]):
+        n = 0
+        for x in out[:, b]:
+            n = n + 1 if x else 0
+            longest = max(longest, n)
+    return longest * dt
+
+
+def test_the_oracle_keeps_the_wheels_rolling_within_the_safety_timer() -> None:
+    oracle, off, ideal = _runs(5.0)
+    m = compute_metrics(oracle.series, ideal)
+    off_m = compute_metrics(off.series, ideal)
+    assert m["stopped"] and m["locked_time_s"] == 0.0
+    assert off_m["locked_time_s"] > 0.0  # the rail is one WSP-off locks on
+    assert m["stopping_distance_m"] < 0.7 * off_m["stopping_distance_m"]
+    assert m["adhesion_utilisation"] > 0.85
+    assert max(m["valve_cycles"]) > 5  # it does modulate
+    # 49 ticks out of fill at the most, then a fill tick: 4.9 s (+ one record step).
+    assert 3.0 < _longest_out_of_fill_s(oracle) <= 4.9 + 0.011
+
+
+def test_without_the_safety_timer_it_holds_longer_and_draws_less_air() -> None:
+    timed, _, _ = _runs(5.0)
+    free, _, _ = _runs(None)
+    assert _longest_out_of_fill_s(free) > 10.0
+    assert free.series.air_nl[-1] < timed.series.air_nl[-1]
+
+
+def test_the_tool_names_an_unknown_case() -> None:
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "tools" / "truth_oracle_runs.py"), "--case", "nope"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode != 0
+    assert "--case nope: not in matrix en15595-like" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("margin", ["0.2", "1.5"])
+def test_the_tool_refuses_a_margin_out_of_range(margin: str) -> None:
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "tools" / "truth_oracle_runs.py"), "--margin", margin],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode != 0 and f"--margin {margin}" in r.stderr
