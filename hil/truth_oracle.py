@@ -6,10 +6,11 @@ and peak adhesion force at the current speed, its creep, and each bogie's cylind
 pressure. It holds every bogie just below the pressure at which its weaker wheelset's
 brake demand meets the peak (eq 4: p* = F_peak R / i_tot, times ``margin``), and is
 held to what the board's valves allow: one NO/NC command per bogie per 100 ms tick,
-and a fill tick at the latest when a hold or release reaches the safety timer. So
-what it costs in air, beyond WSP-off's, is what the valves' step and the safety timer
-cost any controller that keeps the wheels below the peak; `safety_timer_s=None`
-measures it without the timer.
+and a fill tick at the latest when a hold or release reaches the safety timer, off
+below the cut-off (both from the default calibration). So what it costs in air,
+beyond WSP-off's, is what the valves' step and the safety timer cost any controller
+that keeps the wheels below the peak; `safety_timer=False` measures it without the
+timer.
 
 What it is not: a bound on utilisation (it never goes past the peak, where the
 falling branch of the creep curve is shallow and a real controller can gain a little
@@ -20,6 +21,7 @@ sensor and no rail truth). Used by tools/truth_oracle_runs.py.
 from __future__ import annotations
 
 from can_dbc import N_BOGIES, SYNC_PERIOD_S
+from firmware.calibration import DEFAULT_PATH, load_calibration
 from hil.offline import RunResult, run
 from plant_sim.adhesion import PeakTable, peak_table
 from plant_sim.encoder import EncoderBank
@@ -27,7 +29,6 @@ from plant_sim.params import WagonParams
 from plant_sim.plant import BAR, Plant
 from plant_sim.scenario import Scenario
 
-CUTOFF_MPS = 3.0 / 3.6  # below this the WSP is off (paper section 3)
 FIRST_STEP_PA = 0.0  # before a fill tick has been seen: fill, and see its step
 MIN_STEP_PA = 0.005 * BAR  # a smaller rise is not taken for a step
 
@@ -37,12 +38,14 @@ class TruthOracle:
 
     tick_period_s = SYNC_PERIOD_S
 
-    def __init__(self, margin: float = 0.97, safety_timer_s: float | None = 5.0) -> None:
+    def __init__(self, margin: float = 0.97, safety_timer: bool = True) -> None:
+        cal = load_calibration(DEFAULT_PATH)
         self.margin = margin
+        self.cutoff_mps = cal.cutoff_speed_kmh / 3.6
         # Ticks out of fill after which the next tick must fill (the core's last
         # tick before the timer: firmware.adaptive, "a hold never reaches the timer").
-        ticks = None if safety_timer_s is None else round(safety_timer_s / SYNC_PERIOD_S)
-        self.hold_limit = None if ticks is None else ticks - 1
+        ticks = round(cal.safety_timer_s / SYNC_PERIOD_S)
+        self.hold_limit = ticks - 1 if safety_timer else None
         self.plant: Plant | None = None
         self.peaks: dict[str, PeakTable] = {}
         self.out_run = [0] * N_BOGIES
@@ -66,7 +69,7 @@ class TruthOracle:
                 self.step_pa[b] = pc - last  # what one fill tick did at this pressure
             self.last_pa[b] = pc
             mode = "fill"
-            if p.n >= p.n_brake and p.v >= CUTOFF_MPS:
+            if p.n >= p.n_brake and p.v >= self.cutoff_mps:
                 p_star = float("inf")
                 beyond = False
                 for j in (2 * b, 2 * b + 1):
@@ -90,8 +93,8 @@ class TruthOracle:
 
 
 def run_oracle(
-    params: WagonParams, sc: Scenario, margin: float = 0.97, safety_timer_s: float | None = 5.0
+    params: WagonParams, sc: Scenario, margin: float = 0.97, safety_timer: bool = True
 ) -> RunResult:
     """One stop under `TruthOracle`."""
-    oracle = TruthOracle(margin, safety_timer_s)
+    oracle = TruthOracle(margin, safety_timer)
     return run(params, sc, oracle, plant_hook=oracle.attach)

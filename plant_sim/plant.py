@@ -99,6 +99,9 @@ class Plant:
         # block (wheels differ in diameter in service); the wagon's radius is nominal.
         self.radius = list(scenario.encoders.wheel_radius_m)
         self.inertia = params.wagon.wheelset_inertia_kgm2
+        # Each wheelset's rotating mass J / R^2 [kg]: what eq (3) adds to the wagon's
+        # mass while it rolls (the ideal mode's rail force).
+        self.rotating_mass_kg = [self.inertia / (r * r) for r in self.radius]
         self.omega = [self.v / r for r in self.radius]
         self.theta = [0.0] * N_WHEELSETS
         self.i_tot = [params.i_tot_m3(j) for j in range(N_WHEELSETS)]
@@ -361,7 +364,7 @@ class Plant:
         demand = [0.0] * N_WHEELSETS
         peak = [0.0] * N_WHEELSETS
         s_peak = [0.0] * N_WHEELSETS
-        k_rot = [0.0] * N_WHEELSETS  # J / R^2 [kg]
+        k_rot = self.rotating_mass_kg
         for j in range(N_WHEELSETS):
             b = BOGIE_OF_WHEELSET[j]
             r = self.radius[j]
@@ -369,7 +372,6 @@ class Plant:
             f_peak, s_pk = self.peaks[self.condition_at(j)].at(v)
             peak[j] = 2.0 * f_peak  # two wheels
             s_peak[j] = s_pk
-            k_rot[j] = self.inertia / (r * r)
         decel = 0.0
         for _ in range(N_WHEELSETS + 2):
             excess = res - mass * decel  # g(a) = sum of forces + resistance - m a

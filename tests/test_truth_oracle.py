@@ -10,9 +10,9 @@ import sys
 from functools import cache
 from pathlib import Path
 
-import numpy as np
 import pytest
 
+from hil.campaign import longest_out_of_fill_s
 from hil.metrics import compute_metrics
 from hil.offline import RunResult, run
 from hil.truth_oracle import run_oracle
@@ -24,28 +24,20 @@ SCENARIO = "paper-degraded-loaded"
 
 
 @cache
-def _runs(timer: float | None) -> tuple[RunResult, RunResult, float]:
+def _runs(timer: bool) -> tuple[RunResult, RunResult, float]:
     sc = load_scenario(SCENARIO)
     params = load_params(sc.wagon)
     ideal = run(params, sc, None, ideal=True).series.stopping_distance_m
-    return run_oracle(params, sc, safety_timer_s=timer), run(params, sc, None), ideal
+    return run_oracle(params, sc, safety_timer=timer), run(params, sc, None), ideal
 
 
 def _longest_out_of_fill_s(res: RunResult) -> float:
     s = res.series
-    dt = float(np.median(np.diff(s.t)))
-    out = (s.no_cmd != 0) | (s.nc_cmd != 0)
-    longest = 0
-    for b in range(out.shape[1]):
-        n = 0
-        for x in out[:, b]:
-            n = n + 1 if x else 0
-            longest = max(longest, n)
-    return longest * dt
+    return max(longest_out_of_fill_s(s.no_cmd, s.nc_cmd, s.t))
 
 
 def test_the_oracle_keeps_the_wheels_rolling_within_the_safety_timer() -> None:
-    oracle, off, ideal = _runs(5.0)
+    oracle, off, ideal = _runs(True)
     m = compute_metrics(oracle.series, ideal)
     off_m = compute_metrics(off.series, ideal)
     assert m["stopped"] and m["locked_time_s"] == 0.0
@@ -58,8 +50,8 @@ def test_the_oracle_keeps_the_wheels_rolling_within_the_safety_timer() -> None:
 
 
 def test_without_the_safety_timer_it_holds_longer_and_draws_less_air() -> None:
-    timed, _, _ = _runs(5.0)
-    free, _, _ = _runs(None)
+    timed, _, _ = _runs(True)
+    free, _, _ = _runs(False)
     assert _longest_out_of_fill_s(free) > 10.0
     assert free.series.air_nl[-1] < timed.series.air_nl[-1]
 

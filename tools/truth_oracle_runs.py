@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         raise SystemExit(f"--case {', '.join(unknown)}: not in matrix {args.matrix}")
     rows = _rows(args.results) if args.results else {}
-    timer = None if args.no_safety_timer else 5.0
+    timer = not args.no_safety_timer
     head = ["case", "adhesion", "load", "km/h", "utilisation", "/ WSP-off", "aux min [bar g]"]
     head.append("air [NL]")
     if rows:
