@@ -54,7 +54,10 @@ Modulation per bogie, from creep and from each wheelset's speed change against v
   enters low rail locks within a second); the first such tick after a fill records ``p_slip``,
   the pressure estimate the wheel could not take;
 - but HOLD (NO=1, NC=0) instead when a wheelset re-accelerates faster than
-  ``reacc_dv`` (it is recovering: venting more wastes air), or for ``reapply_hold``
+  ``reacc_dv`` (it is recovering: venting more wastes air; above ``DEEP_SLIDE``
+  creep only while its own speed rises, since a locked wheel's speed stays at about
+  0 while v_est falls, which also reads as re-acceleration against v_est), or for
+  ``reapply_hold``
   ticks after a release unless the creep is above twice the limit (release comes in
   one-tick pulses, each watched for as long as the valves and the cylinder take to
   pass a pressure step on to the wheels, about two ticks, before the next);
@@ -166,6 +169,11 @@ RUN_MAX = 0xFFFF  # uint16 saturation of learn_run, learn_ticks
 STEP_MAX = 0xFF  # uint8 saturation of step_count
 FAR = 1 << 30  # int32 sentinel above any creep or speed change used here
 TRUST_TICKS = 4  # learning updates after which the band is no longer added to the limits
+# Q16 creep (50 %) above which a wheelset re-accelerating against v_est counts as
+# recovering only while its own speed rises: a wheel stalled in a deep slide, or
+# locked, changes speed by about 0 while v_est falls with the wagon, and "gains" on it
+# by the wagon's whole deceleration (module doc, "recovering").
+DEEP_SLIDE = Q16_ONE >> 1
 
 
 def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
@@ -418,7 +426,7 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
                     rel_min = r
             slide_j = 1 if r < -st.slide_dv and c > gate else 0
             sliding += slide_j
-            if r > st.reacc_dv:
+            if r > st.reacc_dv and (dvs[j] > 0 or c <= DEEP_SLIDE):
                 recovering += 1
             elif e > 0 or slide_j != 0:
                 over += 1

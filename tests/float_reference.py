@@ -379,6 +379,7 @@ class FloatAdaptive(FloatCore):
 
     CREEP_EPS = 5e-4  # creep (1 = 100 %): fixed-point creep error is below 2e-4
     DV_EPS = 5e-4  # m/s per tick: fixed-point speed change error is below 2e-4
+    DEEP_SLIDE = 0.5  # creep above which recovery needs the wheel's own speed to rise
     PRESS_EPS = 5e-3  # bar: fixed-point pressure estimate error after 200 ticks, well below
 
     def _near(self, x: float, limit: float, eps: float) -> None:
@@ -568,11 +569,18 @@ class FloatAdaptive(FloatCore):
                 (rel[j], -slide_dv, de),
                 (rel[j], -slide_dv / 2, de),
                 (rel[j], reacc_dv, de),
+                (creep[j], self.DEEP_SLIDE, ce),
+                (dv[j], 0.0, de),
             ):
                 self._near(x, lim_x, eps)
         sliding = [j for j in wheels if rel[j] < -slide_dv and creep[j] > gate]
-        over = [j for j in wheels if rel[j] <= reacc_dv and (creep[j] > lim or j in sliding)]
-        recovering = any(rel[j] > reacc_dv for j in wheels)
+        # Deep in a slide, re-acceleration against v_est is recovery only while the
+        # wheel's own speed rises (a locked wheel's stays at about 0 as v_est falls).
+        back = [
+            j for j in wheels if rel[j] > reacc_dv and (dv[j] > 0.0 or creep[j] <= self.DEEP_SLIDE)
+        ]
+        over = [j for j in wheels if j not in back and (creep[j] > lim or j in sliding)]
+        recovering = bool(back)
         prev = self.prev_mode[b]
         pe, m = self.p_est[b], self.model
         if exc > 0 or sliding:

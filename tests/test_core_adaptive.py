@@ -682,3 +682,48 @@ def test_a_runaway_from_the_full_application_needs_a_quarter_of_the_lowest_targe
     assert decide(0.3, 1) == BOGIE_HOLD
     assert decide(0.8, 0) == BOGIE_RELEASE
     assert decide(0.8, 1) == BOGIE_RELEASE
+
+
+def test_a_locked_wheel_is_not_taken_for_one_that_recovers() -> None:
+    """modulate on crafted ticks: a modulating bogie whose wheelset 0 is far above its
+    creep limit while v_est falls 0.07 m/s per tick (0.7 m/s^2, the wagon on degraded
+    rail).  Locked, the wheel's speed changes by 0: 0.07 m/s per tick more than v_est,
+    above reaccel's 0.05, which alone would read as recovering and hold the cylinder
+    where it cannot turn.  At 99 % creep such a wheel is stalled: the bogie vents on.
+    The same wheel spinning up (+0.3 m/s per tick) recovers (hold), and at 20 % creep
+    a wheel decelerating less than the wagon is coming back (hold)."""
+    from firmware.adaptive import modulate
+    from firmware.slide_logic import BOGIE_HOLD, BOGIE_RELEASE
+
+    dv_est = -round(0.07 * 65536)
+
+    def decide(creep_pct: float, wheel_dv_mps: float) -> int:
+        st, creep = _runaway_state(creep_pct)
+        st.wheel_dv[0] = round(wheel_dv_mps * 65536)
+        st.wheel_dv[1] = dv_est  # the partner rolls with the wagon
+        st.mod_active[0], st.filled[0], st.step_count[0] = 1, 0, 5
+        st.p_est[0] = round(1.5 * 65536)
+        lim = st.target[0] + st.learned_margin
+        return modulate(st, 0, creep, dv_est, lim, 1)
+
+    assert decide(99.0, 0.0) == BOGIE_RELEASE
+    assert decide(99.0, 0.3) == BOGIE_HOLD
+    assert decide(20.0, 0.0) == BOGIE_HOLD
+
+
+def test_closed_loop_alternating_rail_at_45_kmh_does_not_hold_a_locked_wheel() -> None:
+    """A loaded wagon at 45 km/h on rail alternating 70 m dry and 70 m degraded
+    (outside the default matrix): a bogie that comes back to the full application on
+    dry rail runs onto the degraded stretch there, and at this speed its leading wheel
+    locks before the cylinder can vent (a controller that reads the plant's rail and
+    pressures, hil/truth_oracle.py, locks 0.6 s on this run).  Taken for recovering
+    against the falling v_est, the locked wheel was held and stayed locked for 9.3 s;
+    venting on until it turns, it is locked for under 2 s."""
+    from hil.metrics import compute_metrics
+    from hil.offline import run
+    from hil.paper_controller import AdaptiveController
+
+    sc, params = _matrix_case(speed_kmh="45", adhesion="alternating@70+70")
+    res = run(params, sc, AdaptiveController.from_scenario(sc))
+    m = compute_metrics(res.series, 1.0)
+    assert m["stopped"] and m["locked_time_s"] < 3.0, m["locked_time_s"]

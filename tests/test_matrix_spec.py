@@ -118,7 +118,7 @@ def test_expand_keeps_each_case_once() -> None:
 
 
 def test_shipped_matrices_cover_every_axis() -> None:
-    for name in ("en15595-like", "smoke"):
+    for name in ("en15595-like", "smoke", "beyond-programme"):
         spec = load_matrix(name)
         cases = spec.all_cases()
         for axis in AXIS_NAMES:
@@ -207,4 +207,17 @@ def test_bad_matrix_file_from_the_command_line_has_no_traceback(tmp_path: Path) 
 
 
 def test_shipped_matrices_are_listed() -> None:
-    assert sorted(p.stem for p in MATRIX_DIR.glob("*.toml")) == ["en15595-like", "smoke"]
+    assert sorted(p.stem for p in MATRIX_DIR.glob("*.toml")) == [
+        "beyond-programme",
+        "en15595-like",
+        "smoke",
+    ]
+
+
+def test_the_beyond_programme_matrix_has_no_case_of_the_default_one() -> None:
+    """It checks a logic chosen on the default matrix on conditions it was not chosen
+    on: no physical case (hence no case id) in common."""
+    default = {c.id for c in load_matrix("en15595-like").all_cases()}
+    beyond = load_matrix("beyond-programme").all_cases()
+    assert len(beyond) > 100
+    assert not default & {c.id for c in beyond}

@@ -296,7 +296,7 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
                 slide_j = 1;
             }
             sliding += slide_j;
-            if (r > c->reacc_dv) {
+            if (r > c->reacc_dv && (v->wheel_dv[j] > 0 || cj <= WSP_AD_DEEP_SLIDE)) {
                 recovering += 1u;
             } else if (e > 0 || slide_j != 0u) {
                 over += 1u;

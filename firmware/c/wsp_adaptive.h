@@ -14,6 +14,10 @@
 #define WSP_AD_STEP_MAX 0xFFu  /* uint8 saturation of step_count */
 #define WSP_AD_FAR 0x40000000  /* int32 sentinel above any creep or speed change */
 #define WSP_AD_TRUST_TICKS 4u  /* learning updates after which the band is not added */
+/* Q16 creep (50 %) above which re-acceleration against v_est counts as recovery only
+ * while the wheel's own speed rises (adaptive.DEEP_SLIDE: a locked wheel's speed
+ * stays at about 0 while v_est falls). */
+#define WSP_AD_DEEP_SLIDE 0x8000
 
 /* One tick of the adaptive logic: read in, update st, write out. */
 void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
