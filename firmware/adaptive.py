@@ -85,9 +85,12 @@ Modulation per bogie, from creep and from each wheelset's speed change against v
   the bogie until standstill, its wheels then locking on low rail): on the tick that
   would be the timer's last, the bogie fills for one tick instead (a step); while a
   reading has been missing within the safety timer (``clean_run``), already after
-  half the timer less a tick: a bus that loses readings loses valve commands too,
-  and with one such step lost, the hold before it and the one after it together
-  still end before the timer;
+  a third of the timer less a tick: a bus that loses readings loses valve commands
+  too, and with two such steps in a row lost, the three holds they leave together
+  still end before the timer (at 20 % loss one lost step is one in five, two in a
+  row one in 25: on a long stop with a break every 1.6 s that happens); within the
+  timer of power-up with no reading missed yet (``clean_run`` equal to ``tick``),
+  after half the timer less a tick;
 - anticipation: when a bogie's wheels run away from the full application, every
   other bogie still at it releases ``anticipate`` ticks (``prevent``) and then
   re-applies as after a runaway from the pressure that leaves: the rail that did it
@@ -100,7 +103,7 @@ brake applies; firmware.safety), except while it modulates when the wheelset's r
 is only missing (not judged faulty) and its last speed is still held (firmware.
 wheel_speed: at most ``max_gap_ticks``, 0.8 s): the bogie then holds (``awaited``),
 its modulation left as it was (step_count counts the tick as a hold tick), until the
-hold's fill step at half the safety timer less a tick (above: a missing reading
+hold's fill step at a third of the safety timer less a tick (above: a missing reading
 resets ``clean_run``).  Filling
 a modulating bogie at each lost frame would re-apply it by a whole fill tick each
 time, and with frames lost at random (a bus at 20 % loss leaves one of a bogie's two
@@ -246,9 +249,14 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
             margin = st.learned_margin
         hold_limit = st.safety_ticks - 1  # a break before the safety timer
         if st.clean_run < st.safety_ticks:
-            # A reading missing within the safety timer: the bus may lose this break
-            # too, and the next one still comes before the timer.
-            hold_limit = (st.safety_ticks >> 1) - 1
+            if st.clean_run != st.tick:
+                # A reading missing within the safety timer: the bus may lose this
+                # break and the next too, and the one after still comes in time.
+                hold_limit = st.safety_ticks // 3 - 1
+            else:
+                # Within the timer of power-up, no reading missed yet: room for one
+                # lost break.
+                hold_limit = (st.safety_ticks >> 1) - 1
         b = 0
         while b < N_BOGIES:
             a = 2 * b

@@ -15,7 +15,7 @@ Safety reactions (firmware.safety):
   WSP is passive on that tick (state OFF, valves de-energised: brakes applied); in the
   adaptive logic a modulating bogie whose reading is only missing (not judged faulty,
   its last speed still held, at most ``max_gap_ticks``) holds instead, and fills one
-  tick once it has been out of fill for half the safety time (firmware.adaptive);
+  tick once it has been out of fill for a third of the safety time (firmware.adaptive);
 - a wheelset judged faulty (WHEEL_STALE, WHEEL_JUMP, WHEEL_ZERO, WHEEL_NO_RECOVERY)
   stays so (latched) until standstill, i.e. until v_est, measured on a wheelset still
   trusted, is below the cut-off.  The brake release is not visible to the core from

@@ -509,27 +509,27 @@ def test_a_missing_reading_while_modulating_holds_for_at_most_max_gap_ticks() ->
     assert faults & WHEEL_FAULTY_MASK == 0
 
 
-def test_readings_missing_on_every_other_tick_fill_once_out_of_fill_half_the_timer() -> None:
+def test_readings_missing_on_every_other_tick_fill_once_out_of_fill_a_third_of_the_timer() -> None:
     """Bogie 0 holds at the peak (it creeps 3 %, above half the 4 % target: no slow
     step), and its wheelset 1 gives no reading on every even tick from tick 4.  Each
     missing tick is a hold too; with a reading missing within the safety timer, a
-    hold ends in one fill tick once out of fill for half the timer less a tick (24
-    ticks: a valve command lost on such a bus then still leaves time for another
-    before the timer).  Out of fill from tick 3 (index 0), 24 ticks are reached at
-    index 24, and then every 25."""
+    hold ends in one fill tick once out of fill for a third of the timer less a tick
+    (50 // 3 - 1 = 15 ticks: two valve commands lost in a row on such a bus then
+    still leave time for a third before the timer).  Out of fill from tick 3 (index
+    0), 15 ticks are reached at index 15, and then every 16."""
     cal = adaptive_cal()
     safety_ticks = round(cal.safety_timer_s / cal.tick_period_s)  # 50
     v = 20.0
     got, _, _, faults = _steady(
         [v * 0.97, v * 0.97, v, v, v, v],
-        3 * safety_ticks + 3,
+        2 * safety_ticks + 3,
         {"p_est": 2.0, "p_slip": 2.2, "hold_len": 40, "step_count": 0},
         missing=lambda k, j: j == 1 and k > 3 and k % 2 == 0,
     )
     fills = [i for i, g in enumerate(got) if g == FILL]
     assert faults & SAFETY_TIMER == 0
     assert all(g == HOLD for i, g in enumerate(got) if i not in fills)
-    assert fills == [24, 49, 74, 99, 124, 149], fills
+    assert fills == [15, 31, 47, 63, 79, 95], fills
 
 
 def test_a_missing_reading_while_not_modulating_leaves_the_bogie_in_fill() -> None:
@@ -727,3 +727,23 @@ def test_closed_loop_alternating_rail_at_45_kmh_does_not_hold_a_locked_wheel() -
     res = run(params, sc, AdaptiveController.from_scenario(sc))
     m = compute_metrics(res.series, 1.0)
     assert m["stopped"] and m["locked_time_s"] < 3.0, m["locked_time_s"]
+
+
+def test_a_hold_after_power_up_breaks_at_half_the_timer_until_the_timer_has_passed() -> None:
+    """Bogie 0 holds at the peak from tick 3 with every reading arriving.  Within the
+    safety timer of power-up (50 ticks) no reading has been missed, but none has been
+    seen long enough either: a hold ends in one fill tick at half the timer less a
+    tick (24 ticks out of fill: index 24, tick 27).  Past the timer the bus counts as
+    clean: the next holds end at the timer's last tick (49 out of fill: index 24 + 1
+    + 49 = 74, then 124).  A reading missed since power-up would give a third of the
+    timer (15 ticks: the test above)."""
+    v = 20.0
+    got, _, _, faults = _steady(
+        [v * 0.97, v * 0.97, v, v, v, v],
+        153,
+        {"p_est": 2.0, "p_slip": 2.2, "hold_len": 40, "step_count": 0},
+    )
+    fills = [i for i, g in enumerate(got) if g == FILL]
+    assert faults & SAFETY_TIMER == 0
+    assert all(g == HOLD for i, g in enumerate(got) if i not in fills)
+    assert fills == [24, 74, 124], fills

@@ -100,9 +100,15 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
             margin = c->learned_margin;
         }
         if (v->clean_run < c->safety_ticks) {
-            /* A reading missing within the safety timer: the bus may lose this break
-             * too, and the next one still comes before the timer. */
-            hold_limit = (int32_t)(c->safety_ticks >> 1) - 1;
+            if ((uint32_t)v->clean_run != (uint32_t)v->tick) {
+                /* A reading missing within the safety timer: the bus may lose this
+                 * break and the next too, and the one after still comes in time. */
+                hold_limit = (int32_t)(c->safety_ticks / 3u) - 1;
+            } else {
+                /* Within the timer of power-up, no reading missed yet: room for one
+                 * lost break. */
+                hold_limit = (int32_t)(c->safety_ticks >> 1) - 1;
+            }
         }
         for (b = 0; b < WSP_N_BOGIES; b++) {
             int a = 2 * b;
