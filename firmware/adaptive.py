@@ -565,8 +565,12 @@ def recovery_creep(st: CoreState, j: int, c: int, dv_est: int, lim: int) -> int:
     """Wheelset j's creep ``c`` as the no-recovery check (firmware.safety) sees it: at
     most ``lim`` while the wheel re-accelerates faster than ``reacc_dv`` (it is
     recovering; the adaptive logic holds then instead of venting, so its creep stays
-    above the limit longer than under release).  An encoder reading slow follows v_est
-    and never re-accelerates against it, so it is still caught."""
+    above the limit longer than under release).  Unlike modulate's hold, this does not
+    ask a wheel above ``DEEP_SLIDE`` for its own speed to rise: a wheel locked on low
+    rail beside a rolling partner is vented on, not faulty, and judged faulty it would
+    make its bogie passive (the brake applied) with the wheel still locked.  An encoder
+    reading slow follows v_est and never re-accelerates against it, so it is still
+    caught."""
     if c > lim and st.fresh[j] != 0 and st.wheel_dv[j] - dv_est > st.reacc_dv:
         return lim
     return c

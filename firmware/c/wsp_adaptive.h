@@ -36,7 +36,8 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
 uint32_t wsp_anticipate(wsp_core_state_t *st, int b, uint32_t mode, uint32_t at_full);
 
 /* Wheelset j's creep c as the no-recovery check sees it: at most lim while the wheel
- * re-accelerates faster than reacc_dv (adaptive.recovery_creep). */
+ * re-accelerates faster than reacc_dv, also above WSP_AD_DEEP_SLIDE (a locked wheel is
+ * not faulty; adaptive.recovery_creep). */
 int32_t wsp_recovery_creep(const wsp_core_state_t *st, int j, int32_t c, int32_t dv_est,
                            int32_t lim);
 
