@@ -15,13 +15,17 @@ from hil.matrix.errors import MatrixError
 from hil.matrix.executors import Executor, make_executor
 from hil.matrix.programme import ProgrammeResult, run_programme
 from hil.matrix.runner import ControllerRun
-from hil.matrix.spec import MatrixSpec, SampleSpec, load_matrix
+from hil.matrix.spec import MatrixSpec, SampleSpec, list_matrices, load_matrix
 from hil.matrix.summary import format_markdown
 
 
 def add_selection_arguments(p: argparse.ArgumentParser) -> None:
     """The options `wsp matrix` and `wsp sweep` share: matrix, selection, executor."""
-    p.add_argument("--matrix", required=True, help="shipped matrix (en15595-like, smoke) or path")
+    p.add_argument(
+        "--matrix",
+        required=True,
+        help=f"shipped matrix ({', '.join(list_matrices())}) or path",
+    )
     p.add_argument("--out", type=Path, help="output folder (results.csv, summary); required")
     ex = p.add_mutually_exclusive_group()
     ex.add_argument("--workers", type=int, help="local worker processes (default: CPU count)")
@@ -104,7 +108,7 @@ def add_subparser(sub: Any) -> None:
 
 def report(result: ProgrammeResult) -> None:
     text = format_markdown(result.summary)
-    print(text.split("\n## ", 1)[0].rstrip())
+    print(text.split("\n## Worst runs", 1)[0].rstrip())
     for path in result.written:
         print(f"wrote {path}")
     print(f"{result.runs_done_now} runs in {result.wall_s:.1f} s")

@@ -10,6 +10,7 @@ Modules, one concept each: `axes` (the axes, their values and grammar), `spec`
 `runner` (the work of one run, in a worker), `executors` (process pool and Dask),
 `schedule` (ideal first, then the controllers, results as they finish), `results`
 (results.csv, append and resume), `programme` (one matrix run into a folder),
-`summary`, `figures`, `progress`, `sweep` (calibration combinations and their
+`summary`, `acceptance` (the qualification verdict in the summary), `figures`,
+`progress`, `sweep` (calibration combinations and their
 ranking), `tomlwrite` (writing calibration files), `errors`.
 """

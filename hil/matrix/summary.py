@@ -6,7 +6,8 @@ within the run's max time; runs with any locked time; the worst stopping distanc
 as a ratio of WSP-off's on the same case (over the cases where both stopped);
 adhesion utilisation min and median; air consumed above WSP-off's on the same case
 (median, max, NL); the lowest auxiliary reservoir pressure (bar gauge). Figures
-that need WSP-off are null without an `off` run of the case.
+that need WSP-off are null without an `off` run of the case. Then the acceptance
+verdict of each judged controller (hil.matrix.acceptance).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from hil.matrix import acceptance
 from hil.matrix.axes import AXIS_NAMES
 
 WORST_N = 10
@@ -142,6 +144,7 @@ def compute_summary(rows: Sequence[dict[str, Any]], matrix_source: str) -> dict[
         "cases": len({r["case"] for r in rows}),
         "runs": len(rows),
         "controllers": {label: controller_figures(g) for label, g in groups.items()},
+        "acceptance": acceptance.compute_acceptance(groups, rows),
         "worst": {c.key: worst_runs(rows, c, matrix_source) for c in CRITERIA},
     }
 
@@ -178,6 +181,8 @@ def format_markdown(summary: dict[str, Any]) -> str:
     for key, label in FIGURE_LABELS:
         cells = [_fmt(summary["controllers"][c][key]) for c in ctls]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    if "acceptance" in summary:
+        lines += ["", *acceptance.format_markdown(summary["acceptance"])]
     for crit in CRITERIA:
         worst = summary["worst"][crit.key]
         lines += ["", f"## Worst runs: {crit.title}", ""]
