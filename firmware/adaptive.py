@@ -32,7 +32,12 @@ deceleration bound is ``amin_dt_ad`` (``[adaptive] a_min_mps2``), nearer to what
 wagon can do than the paper's -1.5 m/s^2, and ``amin_dt_mod``
 (``a_min_modulating_mps2``) while any bogie modulates: the rail then takes less than
 the brake asks, so the wagon decelerates less, and wheelsets creeping together must
-not drag v_est down with them.
+not drag v_est down with them; but not while two bogies are at the full application
+(``FULL_BOUND_BOGIES``): on rail that changes along the wagon, two bogies braking in
+full on dry rail beside one at the degraded peak decelerate the wagon past the
+modulating bound, which would hold v_est above every wheel, read creep growing on
+all of them and release bogies on dry rail; their four wheelsets roll, and v_est
+follows them.
 
 Cylinder pressure.  The board has no pressure sensor, so the core keeps an estimate per
 bogie, ``p_est`` (Q16 bar gauge), from its own commands and the calibration: a FILL or
@@ -91,6 +96,17 @@ Modulation per bogie, from creep and from each wheelset's speed change against v
   row one in 25: on a long stop with a break every 1.6 s that happens); within the
   timer of power-up with no reading missed yet (``clean_run`` equal to ``tick``),
   after half the timer less a tick;
+- rail coming back: a wheelset of a modulating bogie that starts to spin up (faster
+  than ``reacc_dv`` against v_est, its own speed rising, and not on the tick before)
+  more than ``reapply_hold`` ticks after the bogie's last release is not answering
+  that release (the valves and cylinder pass a step on in about two ticks): the rail
+  under it came back (``rail_back``).  The bogie then re-applies in quick steps, one
+  fill tick every ``reapply_hold`` + 1 ticks, up to the full application, instead of
+  the slow steps toward a pressure that low rail took; a runaway (a release) ends
+  it.  A bogie that holds at the low rail's peak onto dry rail otherwise brakes the
+  dry stretch at that pressure for as long as the slow steps take (on a 50 m patch
+  at 100 km/h, 6 s against under 2 s).  After a release, the wheels spin up within
+  a tick or two of it, which this does not take for the rail;
 - anticipation: when a bogie's wheels run away from the full application, every
   other bogie still at it releases ``anticipate`` ticks (``prevent``) and then
   re-applies as after a runaway from the pressure that leaves: the rail that did it
@@ -177,6 +193,13 @@ TRUST_TICKS = 4  # learning updates after which the band is no longer added to t
 # locked, changes speed by about 0 while v_est falls with the wagon, and "gains" on it
 # by the wagon's whole deceleration (module doc, "recovering").
 DEEP_SLIDE = Q16_ONE >> 1
+# Bogies at the full application (not modulating) from which v_est's deceleration bound
+# is the full brake's (amin_dt_ad) even while another bogie modulates: with two of the
+# three on rail that takes the full brake (about 1 m/s^2) and one at the degraded peak
+# (about 0.66), the wagon decelerates about 0.89 m/s^2, past the modulating bound, which
+# would hold v_est above the wagon and read creep that grows on every wheelset; with
+# one, about 0.77, within it (module doc, "Speed reference").
+FULL_BOUND_BOGIES = 2
 
 
 def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
@@ -199,11 +222,17 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
         st.clean_run += 1
     amin = st.amin_dt_ad  # int32 Q16.16 per tick
     mod_active = st.mod_active
+    n_mod = 0  # uint8, bogies modulating
+    n_full = 0  # uint8, bogies at the full application, not modulating
     b = 0
     while b < N_BOGIES:
         if mod_active[b] != 0:
-            amin = st.amin_dt_mod  # modulating: the rail is low, so is the deceleration
+            n_mod += 1
+        elif st.p_est[b] >= st.p_end:
+            n_full += 1
         b += 1
+    if n_mod != 0 and n_full < FULL_BOUND_BOGIES:
+        amin = st.amin_dt_mod  # modulating: the rail is low, so is the deceleration
     # Corrected speeds; v_max the second fastest until the factors are learned.
     faults = start_tick(st, inputs, out, 1, 1 if st.factors_learned == 0 else 0, amin)
     v_est = st.v_est
@@ -414,6 +443,7 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     over = 0  # uint8, wheelsets over the limit or running away, not recovering
     recovering = 0  # uint8, wheelsets re-accelerating faster than reacc_dv
     sliding = 0  # uint8, wheelsets running away (deceleration rule)
+    rising = 0  # uint8, wheelsets re-accelerating with their own speed rising
     # The creep a runaway must also show: half the lowest target while the bogie
     # modulates, a quarter from the full application (a wheel entering low rail there
     # locks within a second, so a tick earlier counts; a rolling wheel shows neither).
@@ -434,6 +464,8 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
                     rel_min = r
             slide_j = 1 if r < -st.slide_dv and c > gate else 0
             sliding += slide_j
+            if r > st.reacc_dv and dvs[j] > 0:
+                rising += 1
             if r > st.reacc_dv and (dvs[j] > 0 or c <= DEEP_SLIDE):
                 recovering += 1
             elif e > 0 or slide_j != 0:
@@ -441,6 +473,21 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
         j += 1
     prev = st.prev_mode[b]
     p = st.p_est[b]  # int32 Q16 bar
+    if prev == BOGIE_RELEASE:
+        st.since_release[b] = 0
+    elif st.since_release[b] < STEP_MAX:
+        st.since_release[b] += 1
+    if (
+        rising != 0
+        and st.rising[b] == 0
+        and sliding == 0
+        and st.mod_active[b] != 0
+        and st.since_release[b] > st.reapply_hold
+    ):
+        # A wheel starts to spin up long after the last release could act: the rail
+        # under it came back.
+        st.rail_back[b] = 1
+    st.rising[b] = 1 if rising != 0 else 0
     if exc > 0 or sliding != 0:
         if over == 0:
             mode = BOGIE_HOLD  # every wheelset over the limit is coming back
@@ -459,6 +506,7 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
                 t = st.target_min
             st.target[b] = t
         if mode == BOGIE_RELEASE:
+            st.rail_back[b] = 0
             # The first release since a fill: the wheel could not take this pressure.
             if st.filled[b] != 0 or st.mod_active[b] == 0:
                 st.p_slip[b] = p
@@ -471,6 +519,7 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
         return BOGIE_FILL
     if p >= st.p_end:
         st.mod_active[b] = 0  # back at the full application: modulation is over
+        st.rail_back[b] = 0
         return BOGIE_FILL
     if recovering != 0:
         return BOGIE_HOLD
@@ -484,7 +533,7 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     # each spaced less than the one before while none causes a runaway.
     slip = st.p_slip[b]
     aim = slip - slip * st.reapply_gap // Q16_ONE  # int64 product, both >= 0
-    quick = 1 if p + press_step(st.fill_step, b, p, st.p_seg) <= aim else 0
+    quick = 1 if p + press_step(st.fill_step, b, p, st.p_seg) <= aim or st.rail_back[b] != 0 else 0
     hold = st.reapply_hold if quick != 0 else st.hold_len[b]
     # The lowest creep of the wagon's wheelsets (>= 0): what they all show is v_est's
     # error (v_est follows wheels that all creep), not this bogie's pressure.
@@ -552,6 +601,7 @@ def anticipate(st: CoreState, b: int, mode: int, at_full: int) -> int:
     if st.prevent[b] == 0 or mode == BOGIE_OFF:
         return mode
     st.prevent[b] -= 1
+    st.rail_back[b] = 0
     p = st.p_est[b]
     # Re-apply around the pressure this release leaves, as after a runaway from it.
     st.p_slip[b] = p - press_step(st.vent_step, b, p, st.p_seg)

@@ -324,6 +324,9 @@ def reset(state: CoreState) -> None:
         st.near_hold[b] = 0
         st.filled[b] = 0
         st.prevent[b] = 0
+        st.since_release[b] = 0
+        st.rising[b] = 0
+        st.rail_back[b] = 0
         b += 1
 
 

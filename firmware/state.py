@@ -120,6 +120,9 @@ _VAR_LISTS = (
     "near_hold",
     "filled",
     "prevent",
+    "since_release",
+    "rising",
+    "rail_back",
 )
 
 
@@ -185,6 +188,13 @@ class CoreVars:
       filled[b]       uint8  a fill tick since the bogie's last release tick
       prevent[b]      uint8  release ticks still to come because another bogie ran
                              away from the full application (firmware.adaptive)
+      since_release[b] uint8 ticks since the bogie's last release tick (saturating
+                             at 255)
+      rising[b]       uint8  on the previous tick a wheelset of the bogie
+                             re-accelerated with its own speed rising
+      rail_back[b]    uint8  the rail under the bogie came back: it re-applies in
+                             quick steps up to the full application (firmware.
+                             adaptive, "rail coming back")
     """
 
     __slots__ = _VAR_SCALARS + _VAR_LISTS
@@ -230,6 +240,9 @@ class CoreVars:
         self.near_hold: list[int] = [0] * N_BOGIES
         self.filled: list[int] = [0] * N_BOGIES
         self.prevent: list[int] = [0] * N_BOGIES
+        self.since_release: list[int] = [0] * N_BOGIES
+        self.rising: list[int] = [0] * N_BOGIES
+        self.rail_back: list[int] = [0] * N_BOGIES
 
     def copy_from(self, other: CoreVars) -> None:
         """Overwrite this changing state with ``other``'s, in place (lists keep their

@@ -375,6 +375,9 @@ class FloatAdaptive(FloatCore):
         self.prev_mode = [BOGIE_FILL] * 3
         self.out_run = [0] * 3  # consecutive ticks out of fill (the safety timer's count)
         self.prevent = [0] * 3  # anticipated release ticks still to come
+        self.since_release = [0] * 3  # ticks since the bogie's last release tick
+        self.rising = [False] * 3  # a wheelset re-accelerated, own speed rising, last tick
+        self.rail_back = [False] * 3  # the rail came back: quick steps to the full
         self.near = False  # a comparison lay within EPS of its threshold (tests stop there)
 
     CREEP_EPS = 5e-4  # creep (1 = 100 %): fixed-point creep error is below 2e-4
@@ -401,7 +404,14 @@ class FloatAdaptive(FloatCore):
         self.prev_corr, self.prev_fresh = corr, measured
         ranked = sorted(corr[j] for j in range(6) if measured[j])
         prev_v, prev_ready = self.v_est, self.v_ready
-        a_min = p.a_min_modulating_mps2 if any(self.mod) else p.a_min_mps2
+        # The modulating bound unless two bogies are at the full application.
+        full_end = self.model.full - self.model.seg / 2
+        at_full = 0
+        for b in range(3):
+            if not self.mod[b]:
+                self._near(self.p_est[b], full_end, self.PRESS_EPS)
+                at_full += self.p_est[b] >= full_end
+        a_min = p.a_min_modulating_mps2 if any(self.mod) and at_full < 2 else p.a_min_mps2
         if ranked:
             v_ref = ranked[-2] if not self.learned and len(ranked) > 1 else ranked[-1]
             self.v_est = (
@@ -478,6 +488,7 @@ class FloatAdaptive(FloatCore):
         if self.prevent[b] == 0 or mode == BOGIE_OFF:
             return mode
         self.prevent[b] -= 1
+        self.rail_back[b] = False
         pe = self.p_est[b]
         self.p_slip[b] = pe - m.step_of(m.vent[b], pe)
         self.mod[b], self.steps[b] = True, 0
@@ -583,6 +594,19 @@ class FloatAdaptive(FloatCore):
         recovering = bool(back)
         prev = self.prev_mode[b]
         pe, m = self.p_est[b], self.model
+        # A wheel that starts to spin up (its own speed rising) more than
+        # reapply_hold_ticks after the bogie's last release: the rail came back.
+        self.since_release[b] = 0 if prev == BOGIE_RELEASE else min(255, self.since_release[b] + 1)
+        rising = any(rel[j] > reacc_dv and dv[j] > 0.0 for j in wheels)
+        if (
+            rising
+            and not self.rising[b]
+            and not sliding
+            and self.mod[b]
+            and self.since_release[b] > p.reapply_hold_ticks
+        ):
+            self.rail_back[b] = True
+        self.rising[b] = rising
         if exc > 0 or sliding:
             if not over:
                 mode = BOGIE_HOLD
@@ -594,6 +618,7 @@ class FloatAdaptive(FloatCore):
             if sliding and exc <= 0 and prev != BOGIE_RELEASE:
                 self.target[b] = max(tmin, min(self.target[b], cmax))
             if mode == BOGIE_RELEASE:
+                self.rail_back[b] = False
                 if self.filled[b] or not self.mod[b]:
                     self.p_slip[b] = pe
                     self.near_hold[b] = self._near_spacing(b)
@@ -606,6 +631,7 @@ class FloatAdaptive(FloatCore):
         self._near(pe, p_end, self.PRESS_EPS)
         if pe >= p_end:
             self.mod[b] = False
+            self.rail_back[b] = False
             return BOGIE_FILL
         if recovering:
             return BOGIE_HOLD
@@ -615,7 +641,7 @@ class FloatAdaptive(FloatCore):
         aim = self.p_slip[b] * (1.0 - p.reapply_gap_pct / 100.0)
         nxt = pe + m.step_of(m.fill[b], pe)
         self._near(nxt, aim, self.PRESS_EPS)
-        quick = nxt <= aim
+        quick = nxt <= aim or self.rail_back[b]
         hold = p.reapply_hold_ticks if quick else self.hold_len[b]
         low = max(0.0, min((creep[j] for j in range(6) if self.ready[j]), default=0.0))
         self._near(cmax - low, self.target[b] / 2, ce)

@@ -747,3 +747,116 @@ def test_a_hold_after_power_up_breaks_at_half_the_timer_until_the_timer_has_pass
     assert faults & SAFETY_TIMER == 0
     assert all(g == HOLD for i, g in enumerate(got) if i not in fills)
     assert fills == [24, 74, 124], fills
+
+
+def test_a_wheel_spinning_up_long_after_a_release_marks_the_rail_come_back() -> None:
+    """modulate on crafted ticks: a modulating bogie holds at 3.0 bar (estimate) after
+    a runaway at 3.1 bar, so the next step (0.1 bar or more) is above 93 % of 3.1 bar:
+    a slow step, 16 hold ticks away.  Its wheelset 0 now re-accelerates: +0.1 m/s per
+    tick while v_est falls 0.07 (0.17 above v_est, past reaccel's 0.05; its own
+    speed rising).  Eight ticks after the last release no release can be acting yet,
+    so the rail under it came back: the bogie holds this tick (the wheel recovers),
+    and the next step is a quick one, after reapply_hold (2) hold ticks.  The same
+    spin-up two ticks after a release is that release's (no change), and so is a
+    wheel that was already spinning up on the tick before."""
+    from firmware.adaptive import modulate
+    from firmware.slide_logic import BOGIE_FILL, BOGIE_HOLD, BOGIE_RELEASE
+
+    dv_est = -round(0.07 * 65536)
+
+    def bogie(since_release: int, rising_before: int) -> tuple[CoreState, list[int], int]:
+        st, creep = _runaway_state(1.0)
+        st.wheel_dv[0] = round(0.1 * 65536)
+        st.wheel_dv[1] = dv_est
+        st.mod_active[0], st.filled[0], st.step_count[0] = 1, 1, 0
+        st.p_est[0], st.p_slip[0], st.hold_len[0] = round(3.0 * 65536), round(3.1 * 65536), 16
+        st.prev_mode[0], st.since_release[0], st.rising[0] = (
+            BOGIE_HOLD,
+            since_release,
+            rising_before,
+        )
+        return st, creep, st.target[0] + st.learned_margin
+
+    st, creep, lim = bogie(7, 0)
+    assert modulate(st, 0, creep, dv_est, lim, 1) == BOGIE_HOLD
+    assert st.rail_back[0] == 1 and st.since_release[0] == 8 and st.rising[0] == 1
+    st.wheel_dv[0] = dv_est  # rolling with the wagon again
+    creep[0] = 0
+    modes = [modulate(st, 0, creep, dv_est, lim, 1) for _ in range(4)]
+    assert modes == [BOGIE_HOLD, BOGIE_HOLD, BOGIE_FILL, BOGIE_HOLD]
+    assert st.rising[0] == 0
+    for since, before in ((1, 0), (7, 1)):
+        st, creep, lim = bogie(since, before)
+        assert modulate(st, 0, creep, dv_est, lim, 1) == BOGIE_HOLD
+        assert st.rail_back[0] == 0
+    # A release ends it.
+    st, creep, lim = bogie(7, 0)
+    modulate(st, 0, creep, dv_est, lim, 1)
+    creep[0] = round(0.2 * 65536)  # 20 % creep, the wheel decelerating with the wagon
+    st.wheel_dv[0] = dv_est
+    assert modulate(st, 0, creep, dv_est, lim, 1) == BOGIE_RELEASE
+    assert st.rail_back[0] == 0
+
+
+def _v_est_lag(bogies_at_full: int) -> float:
+    """Every wheel of a wagon decelerating at 0.95 m/s^2 from 20 m/s (two bogies at the
+    full application on dry rail and one at the degraded peak decelerate a loaded wagon
+    at about 0.89 m/s^2; more than the modulating bound's 0.8): bogie 0 modulates, the
+    first ``bogies_at_full`` of bogies 1 and 2 are at the full application, the other
+    modulates too.  Returns v_est less the wheels' measured speed after 2 s (m/s)."""
+    st = init(adaptive_cal())
+    encs = [
+        EncoderSim(R_CAL, PPR, clock_offset_us=99_991 * j, count_offset=300 * j, v0=20.0)
+        for j in range(6)
+    ]
+    inp, out = CoreInputs(), CoreOutputs()
+    for k in range(25):
+        t = 0.097 + k * TICK
+        for e in encs:
+            e.drive_to(t + TICK, 20.0 - 0.95 * max(0.0, t + TICK - 0.5))
+        latch_into(encs, inp, [t] * 6)
+        if k >= 3:
+            for b in range(3):
+                full = 1 <= b <= bogies_at_full
+                st.mod_active[b] = 0 if full else 1
+                st.p_est[b] = st.p_full if full else round(2.0 * 65536)
+        step(st, inp, out)
+    return (out.v_est - max(out.wheel_speed)) / 65536
+
+
+def test_two_bogies_at_the_full_application_give_v_est_the_full_brakes_bound() -> None:
+    """With two bogies at the full application v_est follows the wheels down at
+    0.95 m/s^2 (it is their measured speed); with one, the modulating bound
+    (0.8 m/s^2) holds it up, 0.15 m/s^2 x about 2 s = 0.3 m/s above them."""
+    assert abs(_v_est_lag(2)) < 0.01, _v_est_lag(2)
+    assert 0.2 < _v_est_lag(1) < 0.4, _v_est_lag(1)
+
+
+def _back_at_full_after_s(speed_kmh: str, adhesion: str, dry_from_m: float) -> float:
+    """Seconds from the rear wheelset reaching dry rail (the track position
+    ``dry_from_m``) until every cylinder is within 95 % of the run's highest pressure
+    (inf if never)."""
+    import numpy as np
+
+    from hil.offline import run
+    from hil.paper_controller import AdaptiveController
+
+    sc, params = _matrix_case(speed_kmh=speed_kmh, adhesion=adhesion)
+    res = run(params, sc, AdaptiveController.from_scenario(sc))
+    s = res.series
+    x_brake = res.plant.x - res.plant.distance_since_brake  # the leading wheelset's, m
+    rear = x_brake + s.x - max(params.wagon.wheelset_offset_m)
+    i0 = int(np.argmax(rear >= dry_from_m))
+    back = (s.p_cyl >= 0.95 * s.p_cyl.max()).all(axis=1)[i0:]
+    return float(s.t[i0 + int(np.argmax(back))] - s.t[i0]) if back.any() else float("inf")
+
+
+def test_closed_loop_dry_rail_after_a_low_stretch_is_braked_at_the_full_application_soon() -> None:
+    """A loaded wagon leaving degraded rail for dry (a 50 m patch at 100 km/h; for good
+    at 60 km/h): its wheels spin up at the pressure the low rail took, and the bogies
+    step back to the full application in quick steps, about 3 s from half of it at a
+    fill tick every three ticks, so within 4 s of the rear wheelset reaching dry rail.
+    In slow steps, each waiting 16 hold ticks and then half as many, it took 5.9 s and
+    longer than the stop."""
+    assert _back_at_full_after_s("100", "patch@100+50", 150.0) < 4.0
+    assert _back_at_full_after_s("60", "recovery@150", 150.0) < 4.0

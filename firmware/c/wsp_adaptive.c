@@ -41,6 +41,8 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
     int32_t dv_est = 0;           /* Q16.16 per tick */
     int32_t amin = c->amin_dt_ad; /* Q16.16 per tick, this tick's deceleration bound */
     uint8_t clean = 1; /* every reading arrived this tick */
+    uint32_t n_mod = 0;  /* bogies modulating */
+    uint32_t n_full = 0; /* bogies at the full application, not modulating */
     int j;
     int b;
 
@@ -56,8 +58,13 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
     }
     for (b = 0; b < WSP_N_BOGIES; b++) {
         if (v->mod_active[b] != 0) {
-            amin = c->amin_dt_mod; /* modulating: the rail is low, so is the deceleration */
+            n_mod += 1u;
+        } else if (v->p_est[b] >= c->p_end) {
+            n_full += 1u;
         }
+    }
+    if (n_mod != 0u && n_full < WSP_AD_FULL_BOUND_BOGIES) {
+        amin = c->amin_dt_mod; /* modulating: the rail is low, so is the deceleration */
     }
     /* Corrected speeds; v_max the second fastest until the factors are learned. */
     faults = wsp_start_tick(st, in, out, 1u, v->factors_learned == 0 ? 1u : 0u, amin);
@@ -263,6 +270,7 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     uint32_t over = 0;        /* wheelsets over the limit or running away, not recovering */
     uint32_t recovering = 0;  /* wheelsets re-accelerating faster than reacc_dv */
     uint32_t sliding = 0;     /* wheelsets running away (deceleration rule) */
+    uint32_t rising = 0;      /* wheelsets re-accelerating with their own speed rising */
     uint32_t prev;
     uint32_t mode;
     uint32_t hold;
@@ -302,6 +310,9 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
                 slide_j = 1;
             }
             sliding += slide_j;
+            if (r > c->reacc_dv && v->wheel_dv[j] > 0) {
+                rising += 1u;
+            }
             if (r > c->reacc_dv && (v->wheel_dv[j] > 0 || cj <= WSP_AD_DEEP_SLIDE)) {
                 recovering += 1u;
             } else if (e > 0 || slide_j != 0u) {
@@ -311,6 +322,18 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     }
     prev = v->prev_mode[b];
     p = v->p_est[b];
+    if (prev == WSP_BOGIE_RELEASE) {
+        v->since_release[b] = 0;
+    } else if (v->since_release[b] < WSP_AD_STEP_MAX) {
+        v->since_release[b] = (uint8_t)(v->since_release[b] + 1u);
+    }
+    if (rising != 0u && v->rising[b] == 0 && sliding == 0u && v->mod_active[b] != 0 &&
+        v->since_release[b] > c->reapply_hold) {
+        /* A wheel starts to spin up long after the last release could act: the rail
+         * under it came back. */
+        v->rail_back[b] = 1;
+    }
+    v->rising[b] = rising != 0u ? 1u : 0u;
     if (exc > 0 || sliding != 0u) {
         if (over == 0u) {
             mode = WSP_BOGIE_HOLD; /* every wheelset over the limit is coming back */
@@ -333,6 +356,7 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
             v->target[b] = t;
         }
         if (mode == WSP_BOGIE_RELEASE) {
+            v->rail_back[b] = 0;
             /* The first release since a fill: the wheel could not take this pressure. */
             if (v->filled[b] != 0 || v->mod_active[b] == 0) {
                 v->p_slip[b] = p;
@@ -349,6 +373,7 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     }
     if (p >= c->p_end) {
         v->mod_active[b] = 0; /* back at the full application: modulation is over */
+        v->rail_back[b] = 0;
         return WSP_BOGIE_FILL;
     }
     if (recovering != 0u) {
@@ -367,7 +392,10 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
      * each spaced less than the one before while none causes a runaway. */
     slip = v->p_slip[b];
     aim = slip - slip * c->reapply_gap / WSP_Q16_ONE; /* both >= 0 */
-    quick = ((int64_t)p + wsp_press_step(c->fill_step, b, p, c->p_seg) <= aim) ? 1u : 0u;
+    quick = ((int64_t)p + wsp_press_step(c->fill_step, b, p, c->p_seg) <= aim ||
+             v->rail_back[b] != 0)
+                ? 1u
+                : 0u;
     hold = quick != 0u ? c->reapply_hold : v->hold_len[b];
     /* The lowest creep of the wagon's wheelsets (>= 0): what they all show is v_est's
      * error (v_est follows wheels that all creep), not this bogie's pressure. */
@@ -443,6 +471,7 @@ uint32_t wsp_anticipate(wsp_core_state_t *st, int b, uint32_t mode, uint32_t at_
         return mode;
     }
     v->prevent[b] = (uint8_t)(v->prevent[b] - 1u);
+    v->rail_back[b] = 0;
     p = v->p_est[b];
     /* Re-apply around the pressure this release leaves, as after a runaway from it. */
     v->p_slip[b] = p - wsp_press_step(c->vent_step, b, p, c->p_seg);

@@ -18,6 +18,9 @@
  * while the wheel's own speed rises (adaptive.DEEP_SLIDE: a locked wheel's speed
  * stays at about 0 while v_est falls). */
 #define WSP_AD_DEEP_SLIDE 0x8000
+/* Bogies at the full application from which v_est's bound is the full brake's even
+ * while another bogie modulates (adaptive.FULL_BOUND_BOGIES). */
+#define WSP_AD_FULL_BOUND_BOGIES 2u
 
 /* One tick of the adaptive logic: read in, update st, write out. */
 void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,

@@ -108,6 +108,9 @@ typedef struct wsp_core_vars {
     uint8_t near_hold[WSP_N_BOGIES]; /* hold before the first slow step after a runaway */
     uint8_t filled[WSP_N_BOGIES];
     uint8_t prevent[WSP_N_BOGIES]; /* anticipated release ticks still to come */
+    uint8_t since_release[WSP_N_BOGIES]; /* ticks since the last release (saturating) */
+    uint8_t rising[WSP_N_BOGIES];    /* a wheelset re-accelerated on the previous tick */
+    uint8_t rail_back[WSP_N_BOGIES]; /* the rail came back: quick steps to full */
 } wsp_core_vars_t;
 
 /* The constants wsp_core_init copies (CoreState's own fields); step only reads them.
