@@ -217,7 +217,8 @@ class PlantNode:
         p = self.plant
         self._apply_due()
         p.step()
-        if p.n % self.n_publish == 0:
+        if p.n % self.n_publish == 0 and not p.done:
+            # A run that ends on this step has no tick left to read them.
             self.publish_encoders()
         if p.n % self.n_record == 0 or p.done:
             self.publish_truth()
