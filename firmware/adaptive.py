@@ -65,7 +65,10 @@ Modulation per bogie, from creep and from each wheelset's speed change against v
   ``reapply_hold``
   ticks after a release unless the creep is above twice the limit (release comes in
   one-tick pulses, each watched for as long as the valves and the cylinder take to
-  pass a pressure step on to the wheels, about two ticks, before the next);
+  pass a pressure step on to the wheels, about two ticks, before the next), and
+  after that for as long as every wheelset over the limit decelerates less than
+  v_est (``easing``: its creep falls, so the pulse is turning it; another pulse
+  would take the cylinder a step further below what the rail takes);
 - below the limit while modulating, re-application in steps of one FILL tick: every
   ``reapply_hold`` + 1 ticks while the next step keeps ``p_est`` at or below
   ``p_slip`` less ``reapply_gap`` of it (back quickly to just below the runaway),
@@ -444,6 +447,7 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     recovering = 0  # uint8, wheelsets re-accelerating faster than reacc_dv
     sliding = 0  # uint8, wheelsets running away (deceleration rule)
     rising = 0  # uint8, wheelsets re-accelerating with their own speed rising
+    easing = 0  # uint8, wheelsets over the limit decelerating less than v_est
     # The creep a runaway must also show: half the lowest target while the bogie
     # modulates, a quarter from the full application (a wheel entering low rail there
     # locks within a second, so a tick earlier counts; a rolling wheel shows neither).
@@ -470,6 +474,8 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
                 recovering += 1
             elif e > 0 or slide_j != 0:
                 over += 1
+                if r > 0 and slide_j == 0:
+                    easing += 1
         j += 1
     prev = st.prev_mode[b]
     p = st.p_est[b]  # int32 Q16 bar
@@ -491,10 +497,16 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     if exc > 0 or sliding != 0:
         if over == 0:
             mode = BOGIE_HOLD  # every wheelset over the limit is coming back
-        elif exc <= lim and st.filled[b] == 0 and st.step_count[b] < st.reapply_hold:
-            # A one-tick pulse, then watch it act as long as a step takes to.
+        elif (
+            exc <= lim
+            and st.filled[b] == 0
+            and (st.step_count[b] < st.reapply_hold or easing == over)
+        ):
+            # A one-tick pulse, then watch it act as long as a step takes to, and on
+            # while it turns every wheel over the limit.
             mode = BOGIE_HOLD
-            st.step_count[b] += 1
+            if st.step_count[b] < STEP_MAX:
+                st.step_count[b] += 1
         else:
             mode = BOGIE_RELEASE
         if sliding != 0 and exc <= 0 and prev != BOGIE_RELEASE:

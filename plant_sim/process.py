@@ -87,6 +87,7 @@ class PlantNode:
         # Lockstep without all_latches: only the latch the board reads at each Sync is
         # sent (the intermediate ones would be overwritten unread in its buffer).
         self.n_publish = plant.n_sample if all_latches else self.n_tick
+        self.tick_latches_only = not all_latches
         self.n_fallback = max(1, int(round(fallback_s / h)))
         self.command_timeout_s = command_timeout_s
         self.pending: deque[tuple[int, list[int], list[int]]] = deque()
@@ -217,8 +218,9 @@ class PlantNode:
         p = self.plant
         self._apply_due()
         p.step()
-        if p.n % self.n_publish == 0 and not p.done:
-            # A run that ends on this step has no tick left to read them.
+        if p.n % self.n_publish == 0 and not (p.done and self.tick_latches_only):
+            # Only the latch a Sync reads: a run that ends on this step has no Sync
+            # left to read it.  With every latch, each sample is sent as it is taken.
             self.publish_encoders()
         if p.n % self.n_record == 0 or p.done:
             self.publish_truth()

@@ -582,6 +582,7 @@ class FloatAdaptive(FloatCore):
                 (rel[j], reacc_dv, de),
                 (creep[j], self.DEEP_SLIDE, ce),
                 (dv[j], 0.0, de),
+                (rel[j], 0.0, de),
             ):
                 self._near(x, lim_x, eps)
         sliding = [j for j in wheels if rel[j] < -slide_dv and creep[j] > gate]
@@ -610,9 +611,18 @@ class FloatAdaptive(FloatCore):
         if exc > 0 or sliding:
             if not over:
                 mode = BOGIE_HOLD
-            elif exc <= lim and not self.filled[b] and self.steps[b] < p.reapply_hold_ticks:
-                mode = BOGIE_HOLD  # watch a release pulse act, reapply_hold ticks
-                self.steps[b] += 1
+            elif (
+                exc <= lim
+                and not self.filled[b]
+                and (
+                    self.steps[b] < p.reapply_hold_ticks
+                    or all(rel[j] > 0.0 and j not in sliding for j in over)
+                )
+            ):
+                # Watch a release pulse act, reapply_hold ticks, and on while every
+                # wheelset over the limit decelerates less than v_est.
+                mode = BOGIE_HOLD
+                self.steps[b] = min(255, self.steps[b] + 1)
             else:
                 mode = BOGIE_RELEASE
             if sliding and exc <= 0 and prev != BOGIE_RELEASE:

@@ -58,9 +58,11 @@ def test_lockstep_nodes_on_virtual_bus_match_in_process_sim(buses) -> None:  # t
 
 
 def test_a_run_ending_on_a_tick_publishes_no_readings_after_its_last_sync(buses) -> None:  # type: ignore[no-untyped-def]
-    """A run that ends on a tick's step (here its time limit, 3 ticks) sends the six
-    readings of each tick before that tick's Sync and none after the last Sync: no
-    tick is left to read them (a board counting its frames sees 7 per tick)."""
+    """Sending only the latch each Sync reads, a run that ends on a tick's step (here
+    its time limit, 3 ticks) sends the six readings of each tick before that tick's
+    Sync and none after the last Sync: no tick is left to read them (a board counting
+    its frames sees 7 per tick).  With every latch, each 10 ms sample is sent, the
+    last one too."""
     sc = load_scenario("dry-loaded-30")
     fw = FirmwareNode(buses[0], Board(calibration_for(sc)), "paper")
     thread = threading.Thread(target=fw.run_lockstep, daemon=True)
@@ -79,6 +81,20 @@ def test_a_run_ending_on_a_tick_publishes_no_readings_after_its_last_sync(buses)
     readings = [i for i, a in enumerate(ids) if 0x101 <= a <= 0x106]
     assert len(syncs) == 3 and len(readings) == 6 * 3
     assert max(readings) < syncs[-1]
+    fw = FirmwareNode(buses[0], Board(calibration_for(sc)), "paper")
+    thread = threading.Thread(target=fw.run_lockstep, daemon=True)
+    thread.start()
+    plant = Plant(load_params(sc.wagon), sc)
+    plant.n_max = 3 * round(0.1 / sc.run.time_step_s)
+    PlantNode(buses[1], plant).run_lockstep()
+    fw.stop = True
+    thread.join(5)
+    assert not thread.is_alive()
+    ids = []
+    while (msg := buses[2].recv(timeout=0.2)) is not None:
+        ids.append(msg.arbitration_id)
+    # the power-up latch and one per 10 ms step, the run's last step included
+    assert sum(1 for a in ids if 0x101 <= a <= 0x106) == 6 * (plant.n_max + 1)
 
 
 def _encoder_frame(codec: Codec, counter: int, count: int = 10) -> can.Message:

@@ -271,6 +271,7 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     uint32_t recovering = 0;  /* wheelsets re-accelerating faster than reacc_dv */
     uint32_t sliding = 0;     /* wheelsets running away (deceleration rule) */
     uint32_t rising = 0;      /* wheelsets re-accelerating with their own speed rising */
+    uint32_t easing = 0;      /* wheelsets over the limit decelerating less than v_est */
     uint32_t prev;
     uint32_t mode;
     uint32_t hold;
@@ -317,6 +318,9 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
                 recovering += 1u;
             } else if (e > 0 || slide_j != 0u) {
                 over += 1u;
+                if (r > 0 && slide_j == 0u) {
+                    easing += 1u;
+                }
             }
         }
     }
@@ -337,10 +341,14 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     if (exc > 0 || sliding != 0u) {
         if (over == 0u) {
             mode = WSP_BOGIE_HOLD; /* every wheelset over the limit is coming back */
-        } else if (exc <= lim && v->filled[b] == 0 && v->step_count[b] < c->reapply_hold) {
-            /* A one-tick pulse, then watch it act as long as a step takes to. */
+        } else if (exc <= lim && v->filled[b] == 0 &&
+                   (v->step_count[b] < c->reapply_hold || easing == over)) {
+            /* A one-tick pulse, then watch it act as long as a step takes to, and on
+             * while it turns every wheel over the limit. */
             mode = WSP_BOGIE_HOLD;
-            v->step_count[b] = (uint8_t)(v->step_count[b] + 1u);
+            if (v->step_count[b] < WSP_AD_STEP_MAX) {
+                v->step_count[b] = (uint8_t)(v->step_count[b] + 1u);
+            }
         } else {
             mode = WSP_BOGIE_RELEASE;
         }
