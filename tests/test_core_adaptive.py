@@ -860,3 +860,29 @@ def test_closed_loop_dry_rail_after_a_low_stretch_is_braked_at_the_full_applicat
     longer than the stop."""
     assert _back_at_full_after_s("100", "patch@100+50", 150.0) < 4.0
     assert _back_at_full_after_s("60", "recovery@150", 150.0) < 4.0
+
+
+def test_a_release_pulse_is_watched_on_while_it_turns_the_wheel() -> None:
+    """modulate on crafted ticks: a bogie released one pulse four ticks ago (not filled
+    since, step_count 4, past the two ticks a pulse is watched), its wheelset 0 at 6 %
+    creep, over the 4.5 % limit but under twice it.  Decelerating 0.02 m/s per tick
+    less than v_est (its creep falls: the pulse is turning it), the bogie holds on; at
+    the same creep decelerating 0.02 m/s per tick more than v_est (not yet a runaway,
+    which needs 0.1), the next pulse comes."""
+    from firmware.adaptive import modulate
+    from firmware.slide_logic import BOGIE_HOLD, BOGIE_RELEASE
+
+    dv_est = -round(0.07 * 65536)
+
+    def decide(rel_mps: float) -> int:
+        st, creep = _runaway_state(6.0)
+        st.wheel_dv[0] = dv_est + round(rel_mps * 65536)
+        st.wheel_dv[1] = dv_est
+        st.mod_active[0], st.filled[0], st.step_count[0] = 1, 0, 4
+        st.p_est[0], st.p_slip[0], st.hold_len[0] = round(2.0 * 65536), round(2.4 * 65536), 16
+        st.prev_mode[0] = BOGIE_HOLD
+        lim = st.target[0] + st.learned_margin  # 4.5 %
+        return modulate(st, 0, creep, dv_est, lim, 1)
+
+    assert decide(+0.02) == BOGIE_HOLD
+    assert decide(-0.02) == BOGIE_RELEASE
