@@ -229,10 +229,8 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
     n_full = 0  # uint8, bogies at the full application, not modulating
     b = 0
     while b < N_BOGIES:
-        if mod_active[b] != 0:
-            n_mod += 1
-        elif st.p_est[b] >= st.p_end:
-            n_full += 1
+        n_mod += mod_active[b]
+        n_full += at_full_application(st, b)
         b += 1
     if n_mod != 0 and n_full < FULL_BOUND_BOGIES:
         amin = st.amin_dt_mod  # modulating: the rail is low, so is the deceleration
@@ -311,8 +309,8 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
                 if st.step_count[b] < STEP_MAX:
                     st.step_count[b] += 1
             else:
-                at_full = 1 if st.mod_active[b] == 0 and st.p_est[b] >= st.p_end else 0
-                mode = anticipate(st, b, modulate(st, b, creep, dv_est, lim, active), at_full)
+                was_full = at_full_application(st, b)
+                mode = anticipate(st, b, modulate(st, b, creep, dv_est, lim, active), was_full)
             if mode == BOGIE_HOLD and st.out_run[b] >= hold_limit:
                 # A hold that reached its limit ends in one fill step.
                 mode = BOGIE_FILL
@@ -329,6 +327,11 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
             b += 1
 
     finish(st, out, faults, v_est, viol_before, amin)
+
+
+def at_full_application(st: CoreState, b: int) -> int:
+    """1 if bogie b is at the full application and not modulating, else 0."""
+    return 1 if st.mod_active[b] == 0 and st.p_est[b] >= st.p_end else 0
 
 
 def awaited(st: CoreState, b: int, unusable: int) -> int:
@@ -606,7 +609,7 @@ def anticipate(st: CoreState, b: int, mode: int, at_full: int) -> int:
         if at_full != 0:
             k = 0
             while k < N_BOGIES:
-                if k != b and st.mod_active[k] == 0 and st.p_est[k] >= st.p_end:
+                if k != b and at_full_application(st, k) != 0:
                     st.prevent[k] = st.anticipate
                 k += 1
         return mode

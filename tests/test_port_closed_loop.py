@@ -11,6 +11,7 @@ import pytest
 from port_build import ensure_port_built
 from test_port_property import compare
 
+from firmware.adaptive import TRUST_TICKS, at_full_application
 from firmware.state import CoreOutputs
 
 
@@ -45,10 +46,10 @@ def _run_both(speed_kmh: str, load: str, adhesion: str) -> set[str]:
         ticks[0] += 1
         if any(st.rail_back):
             seen.add("rail_back")
-        at_full = sum(1 for b in range(3) if not st.mod_active[b] and st.p_est[b] >= st.p_end)
-        if any(st.mod_active) and at_full >= 2:
+        if any(st.mod_active) and sum(at_full_application(st, b) for b in range(3)) >= 2:
             seen.add("two_at_full")
-        margin = st.learned_margin if st.factors_learned or st.learn_ticks >= 4 else st.band_margin
+        trusted = st.factors_learned or st.learn_ticks >= TRUST_TICKS
+        margin = st.learned_margin if trusted else st.band_margin
         creep = board.outputs.creep
         for b in range(3):
             over = max(creep[2 * b], creep[2 * b + 1]) > st.target[b] + margin

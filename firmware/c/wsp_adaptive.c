@@ -10,6 +10,12 @@
 
 static uint32_t wsp_near_spacing(const wsp_core_state_t *st, int b);
 
+/* 1 if bogie b is at the full application and not modulating (adaptive.at_full_application). */
+static uint32_t wsp_at_full(const wsp_core_state_t *st, int b)
+{
+    return (st->v.mod_active[b] == 0 && st->v.p_est[b] >= st->c.p_end) ? 1u : 0u;
+}
+
 /* 1 if bogie b modulates and each of its wheelsets unusable this tick (bit j of
  * unusable) is only missing: not faulty, its last speed still held (adaptive.awaited). */
 static uint32_t wsp_awaited(const wsp_core_state_t *st, int b, uint32_t unusable)
@@ -57,11 +63,8 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
         v->clean_run = (uint8_t)(v->clean_run + 1u);
     }
     for (b = 0; b < WSP_N_BOGIES; b++) {
-        if (v->mod_active[b] != 0) {
-            n_mod += 1u;
-        } else if (v->p_est[b] >= c->p_end) {
-            n_full += 1u;
-        }
+        n_mod += v->mod_active[b] != 0 ? 1u : 0u;
+        n_full += wsp_at_full(st, b);
     }
     if (n_mod != 0u && n_full < WSP_AD_FULL_BOUND_BOGIES) {
         amin = c->amin_dt_mod; /* modulating: the rail is low, so is the deceleration */
@@ -137,7 +140,7 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
                     v->step_count[b] = (uint8_t)(v->step_count[b] + 1u);
                 }
             } else {
-                at_full = (v->mod_active[b] == 0 && v->p_est[b] >= c->p_end) ? 1u : 0u;
+                at_full = wsp_at_full(st, b);
                 mode = wsp_anticipate(
                     st, b, wsp_modulate(st, b, out->creep, dv_est, lim, active), at_full);
             }
@@ -468,7 +471,7 @@ uint32_t wsp_anticipate(wsp_core_state_t *st, int b, uint32_t mode, uint32_t at_
         v->prevent[b] = 0;
         if (at_full != 0u) {
             for (k = 0; k < WSP_N_BOGIES; k++) {
-                if (k != b && v->mod_active[k] == 0 && v->p_est[k] >= c->p_end) {
+                if (k != b && wsp_at_full(st, k) != 0u) {
                     v->prevent[k] = c->anticipate;
                 }
             }
