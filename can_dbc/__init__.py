@@ -35,6 +35,10 @@ from can_dbc.controller import (
     StatusRaw,
     ValveFields,
     diag_messages,
+    pulse_max_ms,
+    pulse_step_ms,
+    valve_pulse_raw,
+    valve_solenoids,
 )
 from can_dbc.nodes import PLANT, RECORDER, WSP_BOARD, protected, received_by, sent_by
 from can_dbc.raw import LayoutError, RawField, SyncReader, message_length, raw_field
@@ -73,6 +77,10 @@ __all__ = [
     "UnknownFrameError",
     "ValveFields",
     "diag_messages",
+    "pulse_max_ms",
+    "pulse_step_ms",
+    "valve_pulse_raw",
+    "valve_solenoids",
     "e2e_crc",
     "e2e_crc_rows",
     "e2e_ok",

@@ -10,9 +10,13 @@ scaling (``VEst`` in 0.001 m/s, ``CreepN`` in steps of 0.002, ``WheelFactorN`` i
 nowhere else. The core's fixed-point format is the caller's: ``frac_bits``
 fractional bits (16 for Q16.16), ``factor_frac_bits`` for the wheel factors.
 
-Valve solenoids travel as one packed integer, bit ``2*b`` the ``NO`` and bit ``2*b+1``
-the ``NC`` solenoid of bogie ``b`` (0-based): ``NO1 NC1 NO2 NC2 ...`` from bit 0, the
-order of the DBC's signals, independent of where they sit in the frame.
+A valve command travels as one packed integer, the valve word: bit ``2*b`` the ``NO``
+and bit ``2*b+1`` the ``NC`` solenoid of bogie ``b`` (0-based), ``NO1 NC1 NO2 NC2 ...``
+from bit 0, the order of the DBC's signals; then from bit ``2*N_BOGIES`` each bogie's
+``PulseN`` raw value, ``PULSE_BITS`` bits per bogie in bogie order; independent of
+where the signals sit in the frame. ``PulseN`` is in ms (``pulse_step_ms`` per raw
+count): 0 for a command that lasts the whole tick, else how long the fill or release
+lasts before the bogie holds (the plant's valve driver, plant_sim.valve_driver).
 """
 
 from __future__ import annotations
@@ -41,7 +45,8 @@ class ValveFields(NamedTuple):
     """The fields of one ``ValveCommand`` payload."""
 
     bits: int
-    """Packed solenoids, bit 2b = NO, 2b+1 = NC of bogie b (0-based)."""
+    """The valve word: bit 2b = NO, 2b+1 = NC of bogie b (0-based), then the PulseN raw
+    values (module doc)."""
     tick: int
     """Tick signal."""
     counter: int
@@ -100,6 +105,39 @@ def _valve_names() -> list[str]:
     return [f"N{k}{b + 1}" for b in range(N_BOGIES) for k in "OC"]
 
 
+PULSE_BITS = 2
+"""Width of each bogie's ``PulseN`` in the valve word (the DBC's signal length; checked)."""
+
+SOLENOID_BITS = 2 * N_BOGIES
+"""The valve word's solenoid bits, below the pulses."""
+
+
+def valve_solenoids(bits: int) -> int:
+    """The solenoid bits of a valve word (NO1 NC1 NO2 NC2 NO3 NC3)."""
+    return bits & ((1 << SOLENOID_BITS) - 1)
+
+
+def valve_pulse_raw(bits: int, b: int) -> int:
+    """Bogie b's ``PulseN`` raw value in a valve word."""
+    return (bits >> (SOLENOID_BITS + PULSE_BITS * b)) & ((1 << PULSE_BITS) - 1)
+
+
+def pulse_step_ms(db: Database | None = None) -> int:
+    """The ms of one ``PulseN`` raw count (the DBC's factor; every PulseN the same)."""
+    steps = {message(VALVES, db).get_signal_by_name(f"Pulse{b + 1}").scale for b in range(N_BOGIES)}
+    if len(steps) != 1:  # pragma: no cover - a DBC edit
+        raise ValueError(f"{VALVES}: every PulseN must have the same factor")
+    step = steps.pop()
+    if step != int(step) or step <= 0:  # pragma: no cover - a DBC edit
+        raise ValueError(f"{VALVES}: PulseN's factor must be a whole number of ms")
+    return int(step)
+
+
+def pulse_max_ms(db: Database | None = None) -> int:
+    """The longest pulse ``PulseN`` carries, in ms."""
+    return pulse_step_ms(db) * ((1 << PULSE_BITS) - 1)
+
+
 class BoardFrames:
     """Raw values of the board's three frames, compiled once from the DBC."""
 
@@ -107,6 +145,8 @@ class BoardFrames:
         self, frac_bits: int, db: Database | None = None, factor_frac_bits: int | None = None
     ) -> None:
         self.valve_names = _valve_names()
+        self.pulse_names = [f"Pulse{b + 1}" for b in range(N_BOGIES)]
+        self.pulse_step_ms = pulse_step_ms(db)
         self.mode_names = [f"Mode{b + 1}" for b in range(N_BOGIES)]
         self.creep_names = [f"Creep{j + 1}" for j in range(N_WHEELSETS)]
         self.valve_length = message_length(VALVES, db)
@@ -115,6 +155,11 @@ class BoardFrames:
         self._valve_fields = [
             (f.start, f.mask) for f in (unsigned_field(VALVES, n, db) for n in self.valve_names)
         ]
+        self._pulse_fields = [
+            (f.start, f.mask) for f in (unsigned_field(VALVES, n, db) for n in self.pulse_names)
+        ]
+        if any(m != (1 << PULSE_BITS) - 1 for _, m in self._pulse_fields):  # pragma: no cover
+            raise ValueError(f"{VALVES}: every PulseN must be {PULSE_BITS} bits wide")
         self._vc_tick = unsigned_field(VALVES, "Tick", db)
         self._vc_counter = unsigned_field(VALVES, "AliveCounter", db)
         self._st_vest = unsigned_field(STATUS, "VEst", db)
@@ -299,11 +344,19 @@ class BoardFrames:
         )
 
     # ---- from the core's outputs
-    def valve_bits(self, no: Sequence[int], nc: Sequence[int]) -> int:
-        """Packed solenoids of ``no[b]``, ``nc[b]`` (1 = energised)."""
+    def valve_bits(
+        self, no: Sequence[int], nc: Sequence[int], pulse_ms: Sequence[int] | None = None
+    ) -> int:
+        """The valve word of ``no[b]``, ``nc[b]`` (1 = energised) and ``pulse_ms[b]`` (ms,
+        0 = the whole tick; a multiple of ``pulse_step_ms`` up to ``pulse_max_ms``, as
+        the calibration ensures; more saturates)."""
         bits = 0
+        top = (1 << PULSE_BITS) - 1
         for b in range(N_BOGIES):
             bits |= (no[b] & 1) << (2 * b) | (nc[b] & 1) << (2 * b + 1)
+            if pulse_ms is not None:
+                raw = min(top, max(0, pulse_ms[b]) // self.pulse_step_ms)
+                bits |= raw << (SOLENOID_BITS + PULSE_BITS * b)
         return bits
 
     def status_raw(self, v_est: int, modes: Sequence[int], faults: int) -> StatusRaw:
@@ -321,6 +374,8 @@ class BoardFrames:
     # ---- signal dicts for ``Codec.encode(..., scaling=False)``
     def valve_signals(self, bits: int, tick: int) -> dict[str, int]:
         out = {n: (bits >> i) & 1 for i, n in enumerate(self.valve_names)}
+        for b, n in enumerate(self.pulse_names):
+            out[n] = valve_pulse_raw(bits, b)
         out["Tick"] = self.tick_raw(tick)
         return out
 
@@ -339,6 +394,8 @@ class BoardFrames:
         bits = 0
         for i, (start, mask) in enumerate(self._valve_fields):
             bits |= ((v >> start) & mask) << i
+        for b, (start, mask) in enumerate(self._pulse_fields):
+            bits |= ((v >> start) & mask) << (SOLENOID_BITS + PULSE_BITS * b)
         t, c = self._vc_tick, self._vc_counter
         return _new(ValveFields, (bits, (v >> t.start) & t.mask, (v >> c.start) & c.mask))
 

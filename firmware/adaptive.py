@@ -269,6 +269,8 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
             bogie_state[b] = BOGIE_FILL
             no_cmd[b] = 0
             nc_cmd[b] = 0
+            out.pulse_ms[b] = 0
+            st.pulse[b] = 0
             st.prev_mode[b] = BOGIE_FILL
             track_pressure(st, b, BOGIE_FILL)
             b += 1
@@ -291,6 +293,7 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
         while b < N_BOGIES:
             a = 2 * b
             lim = st.target[b] + margin  # int32 Q16
+            st.pulse[b] = 0
             found = check_recovery(
                 st,
                 b,
@@ -315,13 +318,17 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
                 # A hold that reached its limit ends in one fill step.
                 mode = BOGIE_FILL
                 st.step_count[b] = 0
+                st.pulse[b] = st.break_pulse
             if active != 0 and bogie_guard(st, b, mode, bad, 1 if mode >= BOGIE_HOLD else 0):
                 mode = BOGIE_OFF
                 st.mod_active[b] = 0
             faults |= bogie_faults(st, b)
+            if mode != BOGIE_FILL:
+                st.pulse[b] = 0
             bogie_state[b] = mode
             no_cmd[b] = 1 if mode >= BOGIE_HOLD else 0
             nc_cmd[b] = 1 if mode == BOGIE_RELEASE else 0
+            out.pulse_ms[b] = st.pulse[b]
             st.prev_mode[b] = mode
             track_pressure(st, b, mode)
             b += 1
@@ -548,7 +555,8 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     # each spaced less than the one before while none causes a runaway.
     slip = st.p_slip[b]
     aim = slip - slip * st.reapply_gap // Q16_ONE  # int64 product, both >= 0
-    quick = 1 if p + press_step(st.fill_step, b, p, st.p_seg) <= aim or st.rail_back[b] != 0 else 0
+    rise = pulse_share(st, press_step(st.fill_step, b, p, st.p_seg), st.quick_pulse)
+    quick = 1 if p + rise <= aim or st.rail_back[b] != 0 else 0
     hold = st.reapply_hold if quick != 0 else st.hold_len[b]
     # The lowest creep of the wagon's wheelsets (>= 0): what they all show is v_est's
     # error (v_est follows wheels that all creep), not this bogie's pressure.
@@ -563,7 +571,9 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     room = 1 if quick != 0 or cmax - low < st.target[b] >> 1 else 0
     if st.step_count[b] >= hold and room != 0:
         st.step_count[b] = 0
+        st.pulse[b] = st.quick_pulse
         if quick == 0:
+            st.pulse[b] = st.step_pulse
             h = st.hold_len[b] >> 1
             if h < st.reapply_hold:
                 h = st.reapply_hold
@@ -655,17 +665,28 @@ def press_step(table: list[int], b: int, p: int, seg: int) -> int:
     return lo + div_trunc((table[i + 1] - lo) * (p - k * seg), seg)
 
 
+def pulse_share(st: CoreState, step: int, pulse: int) -> int:
+    """The part of a tick's pressure ``step`` (Q16 bar, >= 0) that a pulse of ``pulse``
+    ms gives (0: the whole tick).  Linear in the pulse: the cylinder pressure changes
+    little within a tick, and the solenoid's lag takes from the pulse's start about
+    what it adds after its end (a first-order lag passes on the whole of its input)."""
+    if pulse == 0 or pulse >= st.tick_ms:
+        return step
+    return step * pulse // st.tick_ms  # both >= 0; < 2**31 (step < 2**24, pulse < 256)
+
+
 def track_pressure(st: CoreState, b: int, mode: int) -> None:
-    """Advance bogie b's pressure estimate by one tick of ``mode``: OFF and FILL fill
-    toward the full application, RELEASE vents, HOLD keeps it."""
+    """Advance bogie b's pressure estimate by one tick of ``mode`` (and its pulse,
+    ``st.pulse[b]``): OFF and FILL fill toward the full application, RELEASE vents,
+    HOLD keeps it."""
     p = st.p_est[b]
     if mode == BOGIE_RELEASE:
-        p -= press_step(st.vent_step, b, p, st.p_seg)
+        p -= pulse_share(st, press_step(st.vent_step, b, p, st.p_seg), st.pulse[b])
         if p < 0:
             p = 0
         st.filled[b] = 0
     elif mode != BOGIE_HOLD:
-        p += press_step(st.fill_step, b, p, st.p_seg)
+        p += pulse_share(st, press_step(st.fill_step, b, p, st.p_seg), st.pulse[b])
         if p > st.p_full:
             p = st.p_full
         st.filled[b] = 1

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from can_dbc.controller import pulse_max_ms, pulse_step_ms
 from firmware.state import N_BOGIES, N_WHEELSETS
 
 MAX_BANDS = 8
@@ -147,6 +148,13 @@ class Calibration:
     reapply_gap_pct: float = 10.0
     """%, the quick re-application stops this far below the estimated cylinder pressure
     of the last runaway."""
+    step_pulse_ms: int = 0
+    """ms, how long a slow re-application step fills before the bogie holds for the
+    rest of the tick (0: the whole tick); a multiple of ValveCommand PulseN's step."""
+    quick_pulse_ms: int = 0
+    """ms, the same for a quick re-application step."""
+    break_pulse_ms: int = 0
+    """ms, the same for the fill that ends a hold at its limit before the safety timer."""
     anticipate_release_ticks: int = 2
     """ticks of release of every other bogie still at the full application when one
     runs away from it: the rail that stopped one bogie's wheels lies ahead of the
@@ -216,6 +224,9 @@ _OPTIONAL: tuple[tuple[str, str, str, float, float, str], ...] = (
     ("adaptive", "step_runaway_ticks", "int", 0, 20, "a whole number of ticks, e.g. 2"),
     ("adaptive", "reapply_gap_pct", "float", 0.0, 50.0, "a percentage, e.g. 10.0"),
     ("adaptive", "anticipate_release_ticks", "int", 0, 10, "a whole number of ticks, e.g. 2"),
+    ("adaptive", "step_pulse_ms", "int", 0, 250, "a pulse in ms, e.g. 30 (0: a whole tick)"),
+    ("adaptive", "quick_pulse_ms", "int", 0, 250, "a pulse in ms, e.g. 30 (0: a whole tick)"),
+    ("adaptive", "break_pulse_ms", "int", 0, 250, "a pulse in ms, e.g. 30 (0: a whole tick)"),
     ("adaptive", "cylinder_full_bar_g", "float", 0.5, 10.0, "a gauge pressure in bar, e.g. 3.6"),
     ("adaptive", "cylinder_volume_l", "floats", 1.0, 100.0, "three volumes in litres, e.g. 16.0"),
     ("adaptive", "no_valve_conductance_dm3_s_bar", "float", 0.5, 100.0, "dm^3/(s bar), e.g. 10.0"),
@@ -368,6 +379,18 @@ def _check_adaptive(cal: Calibration, source: str) -> None:
             f"{cal.creep_target_min_pct} .. creep_target_max_pct {cal.creep_target_max_pct}",
             "order them min <= init <= max",
         )
+    step, top = pulse_step_ms(), pulse_max_ms()
+    tick_ms = cal.tick_period_s * 1000.0
+    for key in ("step_pulse_ms", "quick_pulse_ms", "break_pulse_ms"):
+        ms = getattr(cal, key)
+        if ms % step != 0 or ms > top or (ms > 0 and ms >= tick_ms):
+            raise CalibrationError(
+                source,
+                f"adaptive.{key}",
+                f"{ms} ms is not a pulse ValveCommand carries in a {tick_ms:g} ms tick",
+                f"write 0 (the whole tick) or a multiple of {step} up to "
+                f"{min(top, int(math.ceil(tick_ms)) - step)} ms (can_dbc PulseN)",
+            )
     if len(cal.cylinder_volume_l) != N_BOGIES:
         raise CalibrationError(
             source,

@@ -176,6 +176,10 @@ def _init_adaptive(st: CoreState, cal: Calibration) -> None:
     st.near_max = min(0xFF, max(st.reapply_hold_near, 2 * (st.safety_ticks - 5) // 3))
     st.reapply_gap = to_fixed(cal.reapply_gap_pct / 100.0, q)
     st.anticipate = cal.anticipate_release_ticks
+    st.tick_ms = max(1, round(cal.tick_period_s * 1000.0))
+    st.step_pulse = cal.step_pulse_ms
+    st.quick_pulse = cal.quick_pulse_ms
+    st.break_pulse = cal.break_pulse_ms
     _init_pressure_model(st, cal)
     j = 0
     while j < N_WHEELSETS:
@@ -349,6 +353,7 @@ def step(state: CoreState, inputs: CoreInputs, outputs: CoreOutputs) -> None:
     bogie_state = out.bogie_state
     no_cmd = out.no_cmd
     nc_cmd = out.nc_cmd
+    pulse_ms = out.pulse_ms
     if st.v_est_ready == 0:
         faults |= NOT_READY
         b = 0
@@ -356,6 +361,7 @@ def step(state: CoreState, inputs: CoreInputs, outputs: CoreOutputs) -> None:
             bogie_state[b] = BOGIE_FILL
             no_cmd[b] = 0
             nc_cmd[b] = 0
+            pulse_ms[b] = 0
             b += 1
     else:
         thr = threshold_q16(st.band_lower, st.threshold, st.n_bands, v_est)
@@ -376,6 +382,7 @@ def step(state: CoreState, inputs: CoreInputs, outputs: CoreOutputs) -> None:
             bogie_state[b] = mode
             no_cmd[b] = 1 if mode >= BOGIE_HOLD else 0
             nc_cmd[b] = 1 if mode == BOGIE_RELEASE else 0
+            pulse_ms[b] = 0
             b += 1
 
     finish(st, out, faults, v_est, viol_before, st.amin_dt)

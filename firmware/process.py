@@ -216,7 +216,7 @@ class FirmwareNode:
         self._last_faults = out.faults
         fr = self.frames
         if self.drives_valves:
-            bits = fr.valve_bits(out.no_cmd, out.nc_cmd)
+            bits = fr.valve_bits(out.no_cmd, out.nc_cmd, out.pulse_ms)
             modes: list[int] | tuple[int, ...] = out.bogie_state
         else:  # valves never energised, every bogie reported OFF
             bits = 0

@@ -47,6 +47,8 @@ class CoreOutputs:
     """One tick's results, written in place by ``step``.
 
     no_cmd[3], nc_cmd[3]: uint8, valve solenoids per bogie, 1 = energised.
+    pulse_ms[3]:    uint8, ms the bogie's fill or release lasts before it holds for the
+                    rest of the tick (ValveCommand PulseN); 0 = the whole tick.
     v_est:          int32, Q16.16 m/s, estimated vehicle speed (0 while NOT_READY).
     wheel_speed[6]: int32, Q16.16 m/s, peripheral speed of each wheelset (0 = none yet).
     creep[6]:       int32, Q16 (65536 = 100 %), eq (14); 0 for a wheelset without speed.
@@ -64,11 +66,13 @@ class CoreOutputs:
         "bogie_state",
         "faults",
         "tick",
+        "pulse_ms",
     )
 
     def __init__(self) -> None:
         self.no_cmd: list[int] = [0] * N_BOGIES
         self.nc_cmd: list[int] = [0] * N_BOGIES
+        self.pulse_ms: list[int] = [0] * N_BOGIES
         self.v_est: int = 0
         self.wheel_speed: list[int] = [0] * N_WHEELSETS
         self.creep: list[int] = [0] * N_WHEELSETS
@@ -123,6 +127,7 @@ _VAR_LISTS = (
     "since_release",
     "rising",
     "rail_back",
+    "pulse",
 )
 
 
@@ -195,6 +200,8 @@ class CoreVars:
       rail_back[b]    uint8  the rail under the bogie came back: it re-applies in
                              quick steps up to the full application (firmware.
                              adaptive, "rail coming back")
+      pulse[b]        uint8  ms of this tick's fill before the bogie holds (0: the
+                             whole tick; CoreOutputs.pulse_ms)
     """
 
     __slots__ = _VAR_SCALARS + _VAR_LISTS
@@ -243,6 +250,7 @@ class CoreVars:
         self.since_release: list[int] = [0] * N_BOGIES
         self.rising: list[int] = [0] * N_BOGIES
         self.rail_back: list[int] = [0] * N_BOGIES
+        self.pulse: list[int] = [0] * N_BOGIES
 
     def copy_from(self, other: CoreVars) -> None:
         """Overwrite this changing state with ``other``'s, in place (lists keep their
@@ -278,6 +286,10 @@ ADAPTIVE_CONSTANTS = (
     "step_runaway",
     "near_max",
     "anticipate",
+    "tick_ms",
+    "step_pulse",
+    "quick_pulse",
+    "break_pulse",
     "p_full",
     "p_seg",
     "p_end",
@@ -341,6 +353,11 @@ class CoreState(CoreVars):
                              one before the safety timer; at least reapply_hold_near
       anticipate      uint8  release ticks of the other bogies at the full application
                              when one runs away from it
+      tick_ms         uint16 the tick period in ms (> 0; a pulse's share of a tick)
+      step_pulse      uint8  ms of a slow re-application step's fill (0: a whole tick)
+      quick_pulse     uint8  ms of a quick re-application step's fill (0: a whole tick)
+      break_pulse     uint8  ms of the fill that ends a hold at its limit (0: a whole
+                             tick)
       p_full          int32  Q16 bar gauge, the full application (model source)
       p_seg           int32  Q16 bar, p_full / PRESS_SEGS (table spacing, > 0)
       p_end           int32  Q16 bar gauge, p_est at or above which modulation ends
@@ -410,6 +427,10 @@ class CoreState(CoreVars):
         self.step_runaway: int = 0
         self.near_max: int = 0
         self.anticipate: int = 0
+        self.tick_ms: int = 100
+        self.step_pulse: int = 0
+        self.quick_pulse: int = 0
+        self.break_pulse: int = 0
         self.p_full: int = 0
         self.p_seg: int = 1
         self.p_end: int = 0

@@ -12,7 +12,6 @@ firmware/calibration/paper.toml and with the default calibration).
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple, Protocol
@@ -25,6 +24,7 @@ from plant_sim.encoder import EncoderBank
 from plant_sim.params import WagonParams
 from plant_sim.plant import BAR, Plant
 from plant_sim.scenario import Scenario
+from plant_sim.valve_driver import ValveDriver
 
 CONTROLLERS = ("off", "paper", "adaptive", "ideal")
 CORE_CONTROLLERS = ("paper", "adaptive")
@@ -36,7 +36,9 @@ class ValveController(Protocol):
 
     A controller may also have a `tick_period_s` attribute (seconds of plant time
     between two ticks, a whole number of plant time steps); without one it ticks at
-    the Sync period, `SYNC_PERIOD_S`."""
+    the Sync period, `SYNC_PERIOD_S`.  And a `pulse_ms` attribute: per bogie, the ms
+    its last command's fill or release lasts before the bogie holds (ValveCommand
+    PulseN, plant_sim.valve_driver); without one every command lasts the tick."""
 
     def tick(self, k: int, encoders: EncoderBank, no_cmd: list[int], nc_cmd: list[int]) -> None:
         """Read the latched encoder readings, write the valve command in place."""
@@ -111,9 +113,8 @@ def run(
     ctl = controller or OffController()
     h = scenario.run.time_step_s
     n_tick = steps_per_tick(getattr(ctl, "tick_period_s", SYNC_PERIOD_S), scenario)
-    n_latency = int(round(scenario.run.valve_latency_s / h))
+    driver = ValveDriver(h, scenario.run.valve_latency_s)
     n_record = int(round(scenario.run.record_period_s / h))
-    pending: deque[tuple[int, list[int], list[int]]] = deque()
     rec = SeriesBuilder()
     no_cmd = [0] * N_BOGIES
     nc_cmd = [0] * N_BOGIES
@@ -124,11 +125,9 @@ def run(
         if n % n_tick == 0:
             if not ideal:
                 ctl.tick(k, plant.encoders, no_cmd, nc_cmd)
-                pending.append((n + n_latency, list(no_cmd), list(nc_cmd)))
+                driver.command(n, no_cmd, nc_cmd, getattr(ctl, "pulse_ms", None))
             k += 1
-        while pending and pending[0][0] <= n:
-            _, no, nc = pending.popleft()
-            plant.set_valves(no, nc)
+        driver.apply_due(plant)
         plant.step()
         if plant.n % n_record == 0 or plant.done:
             record(plant, rec)

@@ -50,6 +50,11 @@ class PaperController:
         """The calibrated tick: the loop calls `tick` this often (plant time)."""
         return self.board.calibration.tick_period_s
 
+    @property
+    def pulse_ms(self) -> list[int]:
+        """Per bogie, the ms the last command's fill or release lasts (0: the tick)."""
+        return self.board.outputs.pulse_ms
+
     def tick(self, k: int, encoders: EncoderBank, no_cmd: list[int], nc_cmd: list[int]) -> None:
         b = self.board
         for j in range(N_WHEELSETS):

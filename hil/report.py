@@ -88,10 +88,19 @@ def controller_metrics(run: TraceRun, notes: list[str]) -> tuple[dict[str, Any],
     if vcs:
         no = np.asarray([vc.no for vc in vcs], dtype=int)
         nc = np.asarray([vc.nc for vc in vcs], dtype=int)
+        pulse_s = np.asarray([vc.pulse_ms for vc in vcs], dtype=float) / 1000.0
         fill = (no == 0) & (nc == 0)
-        cycles = (fill[:-1] & ~fill[1:]).sum(axis=0) + (~fill[0]).astype(int)
+        # A fill with a pulse holds after it: it ends the tick out of fill.
+        pulsed = fill & (pulse_s > 0)
+        ends_in_fill = fill & ~pulsed
+        cycles = (
+            (ends_in_fill[:-1] & ~fill[1:]).sum(axis=0)
+            + (~fill[0]).astype(int)
+            + pulsed.sum(axis=0)
+        )
         m["valve_cycles"] = [int(c) for c in cycles]
-        m["time_out_of_fill_s"] = [round(float(n * SYNC_PERIOD_S), 3) for n in (~fill).sum(axis=0)]
+        out_s = np.where(fill, np.where(pulsed, SYNC_PERIOD_S - pulse_s, 0.0), SYNC_PERIOD_S)
+        m["time_out_of_fill_s"] = [round(float(x), 3) for x in out_s.sum(axis=0)]
         plot["vc_t"] = _controller_times(run, [vc.timestamp for vc in vcs])
         plot["no"], plot["nc"] = no, nc
     else:

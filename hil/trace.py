@@ -268,6 +268,8 @@ class ValveFrame:
     tick: int
     no: tuple[int, int, int]
     nc: tuple[int, int, int]
+    pulse_ms: tuple[int, int, int] = (0, 0, 0)
+    """Per bogie, ms of the fill or release before the bogie holds (0: the tick)."""
 
 
 @dataclass
@@ -405,6 +407,11 @@ def read_trace(path: str | Path, codec: Codec | None = None) -> TraceRun:
                     tick=int(sig["Tick"]),
                     no=(int(sig["NO1"]), int(sig["NO2"]), int(sig["NO3"])),
                     nc=(int(sig["NC1"]), int(sig["NC2"]), int(sig["NC3"])),
+                    pulse_ms=(
+                        int(sig.get("Pulse1", 0)),
+                        int(sig.get("Pulse2", 0)),
+                        int(sig.get("Pulse3", 0)),
+                    ),
                 )
             )
         elif name == "WspStatus":

@@ -31,14 +31,13 @@ import os
 import signal
 import sys
 import time
-from collections import deque
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import Any, NamedTuple
 
 import can
 
-from can_dbc import SYNC_PERIOD_S, AliveCounterChecker, Codec, FrameError
+from can_dbc import SYNC_PERIOD_S, AliveCounterChecker, Codec, FrameError, pulse_step_ms
 from can_dbc.bus import BusIO, BusOpenError, add_bus_arguments, enlarge_receive_buffer, open_bus
 from can_dbc.raw import SyncReader
 from plant_sim.encoder import EncoderFault
@@ -47,6 +46,7 @@ from plant_sim.faultspec import FaultSpecError
 from plant_sim.params import N_BOGIES, N_WHEELSETS, load_params
 from plant_sim.plant import BAR, Plant
 from plant_sim.scenario import load_scenario
+from plant_sim.valve_driver import ValveDriver
 
 REPEAT_GAP_TICKS = 15  # Syncs without encoder frames between repeated runs (> max gap)
 
@@ -57,6 +57,16 @@ EncoderFaultError = FaultSpecError
 
 def _clamp(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
+
+
+class Command(NamedTuple):
+    """One valid ValveCommand."""
+
+    tick: int
+    no: list[int]
+    nc: list[int]
+    pulse_ms: list[int]
+    """Per bogie, ms of the fill or release before the bogie holds (0: the tick)."""
 
 
 class PlantNode:
@@ -78,10 +88,11 @@ class PlantNode:
         # E2E MaxDeltaCounter 3: a command after one or two lost ones is still fresh.
         self.counters = AliveCounterChecker(max_delta=3)
         self.valve_id = self.codec.frame_id("ValveCommand")
+        self.pulse_step_ms = pulse_step_ms()
         self.sync = SyncReader()
         h = plant.h
         self.n_tick = int(round(SYNC_PERIOD_S / h))
-        self.n_latency = int(round(plant.scenario.run.valve_latency_s / h))
+        self.driver = ValveDriver(h, plant.scenario.run.valve_latency_s)
         truth = plant.scenario.run.record_period_s if truth_period_s is None else truth_period_s
         self.n_record = max(1, int(round(truth / h)))
         # Lockstep without all_latches: only the latch the board reads at each Sync is
@@ -90,7 +101,6 @@ class PlantNode:
         self.tick_latches_only = not all_latches
         self.n_fallback = max(1, int(round(fallback_s / h)))
         self.command_timeout_s = command_timeout_s
-        self.pending: deque[tuple[int, list[int], list[int]]] = deque()
         self.n_last_valid = 0
         self.rejected: dict[str, int] = {}
         self.missed_commands = 0
@@ -168,7 +178,7 @@ class PlantNode:
         self._send("Sync", self.sync.signals(k, self.plant.t))
 
     # ---- frames in
-    def take_command(self, msg: can.Message) -> tuple[int, list[int], list[int]] | None:
+    def take_command(self, msg: can.Message) -> Command | None:
         """Decode a ValveCommand; None (counted) if it is not a valid one."""
         if msg.arbitration_id != self.valve_id:
             return None
@@ -184,7 +194,8 @@ class PlantNode:
             return None
         no = [int(sig[f"NO{b + 1}"]) for b in range(N_BOGIES)]
         nc = [int(sig[f"NC{b + 1}"]) for b in range(N_BOGIES)]
-        return int(sig["Tick"]), no, nc
+        pulse = [int(sig[f"Pulse{b + 1}"]) * self.pulse_step_ms for b in range(N_BOGIES)]
+        return Command(int(sig["Tick"]), no, nc, pulse)
 
     def _recv(self, timeout: float) -> can.Message | None:
         try:
@@ -193,15 +204,13 @@ class PlantNode:
             self.stop = True
             return None
 
-    def _accept(self, no: list[int], nc: list[int]) -> None:
-        self.pending.append((self.plant.n + self.n_latency, no, nc))
+    def _accept(self, no: list[int], nc: list[int], pulse_ms: list[int] | None = None) -> None:
+        self.driver.command(self.plant.n, no, nc, pulse_ms)
         self.n_last_valid = self.plant.n
 
     def _apply_due(self) -> None:
         p = self.plant
-        while self.pending and self.pending[0][0] <= p.n:
-            _, no, nc = self.pending.popleft()
-            p.set_valves(no, nc)
+        if self.driver.apply_due(p):
             self.in_fallback = False
         # Fallback once `fallback_s` has passed since the last valid command arrived
         # (default 0.2 s: two consecutive tick commands missing or failing their checks).
@@ -237,8 +246,8 @@ class PlantNode:
             if msg is None:
                 continue
             cmd = self.take_command(msg)
-            if cmd is not None and cmd[0] == self.sync.wrap_tick(k):
-                self._accept(cmd[1], cmd[2])
+            if cmd is not None and cmd.tick == self.sync.wrap_tick(k):
+                self._accept(cmd.no, cmd.nc, cmd.pulse_ms)
                 return True
         self.missed_commands += 1
         return False
@@ -279,7 +288,7 @@ class PlantNode:
                 if msg is not None:
                     cmd = self.take_command(msg)
                     if cmd is not None:
-                        self._accept(cmd[1], cmd[2])
+                        self._accept(cmd.no, cmd.nc, cmd.pulse_ms)
                 if left <= 0:
                     break
             if p.n % self.n_tick == 0:
@@ -405,7 +414,7 @@ def main(argv: list[str] | None = None) -> int:
                 k = node.gap(k, REPEAT_GAP_TICKS)
                 node.quiet_encoders = False
                 node.plant = new_plant()
-                node.pending.clear()
+                node.driver.clear()
                 node.n_last_valid = 0
         else:
             node.run_realtime()

@@ -106,6 +106,9 @@ class FloatOut:
     creep: list[float] = field(default_factory=lambda: [0.0] * 6)
     threshold: float = 0.0
     modes: list[int] = field(default_factory=lambda: [BOGIE_FILL] * 3)
+    # ms of each bogie's fill or release before it holds for the rest of the tick (0:
+    # the whole tick); the paper's logic has none.
+    pulse_ms: list[int] = field(default_factory=lambda: [0] * 3)
     # v_max - (v_prev + a_min dt) when eq 16 compared both, else +inf (v_est = v_max).
     branch_margin: float = math.inf
 
@@ -276,6 +279,9 @@ class AdaptiveParams:
     step_runaway_ticks: int = 3
     reapply_gap_pct: float = 10.0
     anticipate_release_ticks: int = 2
+    step_pulse_ms: int = 0
+    quick_pulse_ms: int = 0
+    break_pulse_ms: int = 0
     a_min_modulating_mps2: float = -0.8
     cylinder_full_bar_g: float = 3.6
     cylinder_volume_l: tuple[float, ...] = (16.0, 13.0, 16.0)
@@ -339,8 +345,12 @@ class FloatAdaptive(FloatCore):
     before the timer would end a hold is modelled (it counts the ticks out of fill), and
     so is a missing reading (valid != 1): the bogie holds while it modulates and the
     wheelset's last speed is held, else it is passive (OFF); with a reading missing
-    within the safety timer a hold ends after half of it less a tick.  Written from the module
-    documentation, sharing no code with firmware."""
+    within the safety timer a hold ends after half of it less a tick.  The valve pulses:
+    a re-application step fills for step_pulse_ms (quick_pulse_ms for a quick one), the
+    fill that breaks a hold for break_pulse_ms, then the bogie holds for the rest of the
+    tick, so the pressure estimate moves by that share of the tick's step (0 ms, or a
+    pulse as long as the tick: the whole step); every other command lasts the tick.
+    Written from the module documentation, sharing no code with firmware."""
 
     def __init__(
         self, radii: tuple[float, ...], ppr: int, p: AdaptiveParams, tick_s: float = 0.1
@@ -355,6 +365,7 @@ class FloatAdaptive(FloatCore):
         )
         self.learned_n = max(1, round(p.learned_after_s / tick_s))
         self.model = PressureModel(p, tick_s)
+        self.tick_ms = max(1, round(tick_s * 1000.0))
 
     def reset(self) -> None:  # the factors survive a reset
         super().reset()
@@ -378,6 +389,7 @@ class FloatAdaptive(FloatCore):
         self.since_release = [0] * 3  # ticks since the bogie's last release tick
         self.rising = [False] * 3  # a wheelset re-accelerated, own speed rising, last tick
         self.rail_back = [False] * 3  # the rail came back: quick steps to the full
+        self.pulse = [0] * 3  # ms of this tick's fill before the bogie holds (0: the tick)
         self.near = False  # a comparison lay within EPS of its threshold (tests stop there)
 
     CREEP_EPS = 5e-4  # creep (1 = 100 %): fixed-point creep error is below 2e-4
@@ -436,6 +448,7 @@ class FloatAdaptive(FloatCore):
         if not self.v_ready:
             out.modes = [BOGIE_FILL] * 3
             self.prev_mode = [BOGIE_FILL] * 3
+            self.pulse = [0] * 3
             for b in range(3):
                 self._track(b, BOGIE_FILL)
             return out
@@ -445,12 +458,14 @@ class FloatAdaptive(FloatCore):
         active = ve >= self.cutoff
         for b in range(3):
             lim = self.target[b] + margin
+            self.pulse[b] = 0
             gone = [j for j in (2 * b, 2 * b + 1) if valids[j] != 1]
             awaited = bool(gone) and active and self.mod[b] and all(self.ready[j] for j in gone)
             # a reading missing within the safety timer: holds break at half of it less one
             limit = safety_ticks - 1 if self.clean_run >= safety_ticks else safety_ticks // 2 - 1
             if awaited and self.out_run[b] >= limit:
                 m, self.steps[b] = BOGIE_FILL, 0  # the awaited hold's fill step
+                self.pulse[b] = p.break_pulse_ms
             elif awaited:  # a reading missing while modulating: hold until it is back
                 m = BOGIE_HOLD
                 self.steps[b] = min(255, self.steps[b] + 1)
@@ -461,8 +476,12 @@ class FloatAdaptive(FloatCore):
                 )
             if m == BOGIE_HOLD and self.out_run[b] >= limit:
                 m, self.steps[b] = BOGIE_FILL, 0  # the break before the safety timer
+                self.pulse[b] = p.break_pulse_ms
             if gone and active and not awaited:
                 m, self.mod[b] = BOGIE_OFF, False  # passive: a wheelset left out
+            if m != BOGIE_FILL:
+                self.pulse[b] = 0  # only a fill is pulsed: a release lasts the tick
+            out.pulse_ms[b] = self.pulse[b]
             self.out_run[b] = self.out_run[b] + 1 if m in (BOGIE_HOLD, BOGIE_RELEASE) else 0
             out.modes[b] = m
             self.prev_mode[b] = m
@@ -513,14 +532,21 @@ class FloatAdaptive(FloatCore):
         cap = min(255, max(near, 2 * (safety_ticks - 5) // 3))
         return min(cap, 2 * max(near, self.near_hold[b]))
 
+    def _share(self, pulse_ms: int) -> float:
+        """The part of a tick's pressure change a pulse of ``pulse_ms`` gives (0 ms,
+        or as long as the tick: all of it)."""
+        return 1.0 if pulse_ms == 0 or pulse_ms >= self.tick_ms else pulse_ms / self.tick_ms
+
     def _track(self, b: int, mode: int) -> None:
-        """The pressure estimate after a tick of ``mode``."""
-        m = self.model
+        """The pressure estimate after a tick of ``mode`` and its pulse."""
+        m, share = self.model, self._share(self.pulse[b])
         if mode == BOGIE_RELEASE:
-            self.p_est[b] = max(0.0, self.p_est[b] - m.step_of(m.vent[b], self.p_est[b]))
+            pe = self.p_est[b]
+            self.p_est[b] = max(0.0, pe - share * m.step_of(m.vent[b], pe))
             self.filled[b] = False
         elif mode != BOGIE_HOLD:
-            self.p_est[b] = min(m.full, self.p_est[b] + m.step_of(m.fill[b], self.p_est[b]))
+            pe = self.p_est[b]
+            self.p_est[b] = min(m.full, pe + share * m.step_of(m.fill[b], pe))
             self.filled[b] = True
 
     def _learn(self, ve: float, measured: list[bool]) -> None:
@@ -649,7 +675,8 @@ class FloatAdaptive(FloatCore):
             rise = p.target_rise_pct_per_s / 100.0 * dt
             self.target[b] = min(p.creep_target_max_pct / 100.0, self.target[b] + rise)
         aim = self.p_slip[b] * (1.0 - p.reapply_gap_pct / 100.0)
-        nxt = pe + m.step_of(m.fill[b], pe)
+        # the pressure a quick step (its pulse) would give
+        nxt = pe + self._share(p.quick_pulse_ms) * m.step_of(m.fill[b], pe)
         self._near(nxt, aim, self.PRESS_EPS)
         quick = nxt <= aim or self.rail_back[b]
         hold = p.reapply_hold_ticks if quick else self.hold_len[b]
@@ -658,6 +685,7 @@ class FloatAdaptive(FloatCore):
         room = quick or cmax - low < self.target[b] / 2
         if self.steps[b] >= hold and room:
             self.steps[b] = 0
+            self.pulse[b] = p.quick_pulse_ms if quick else p.step_pulse_ms
             if not quick:
                 self.hold_len[b] = max(p.reapply_hold_ticks, self.hold_len[b] // 2)
             return BOGIE_FILL

@@ -94,7 +94,18 @@ def test_wrap_values_round_trip() -> None:
 
 TYPICAL = {
     "Sync": {"Tick": 1234, "SimTime": 123_400},
-    "ValveCommand": {"NO1": 1, "NC1": 0, "NO2": 1, "NC2": 1, "NO3": 0, "NC3": 0, "Tick": 1234},
+    "ValveCommand": {
+        "NO1": 1,
+        "NC1": 0,
+        "NO2": 1,
+        "NC2": 1,
+        "NO3": 0,
+        "NC3": 0,
+        "Pulse1": 30,
+        "Pulse2": 0,
+        "Pulse3": 10,
+        "Tick": 1234,
+    },
     **{n: {"PulseCount": 2047, "EdgeTime": 524_288, "SampleTime": 530_000} for n in ENCODERS},
     "WspStatus": {"VEst": 22.222, "Mode1": 2, "Mode2": 3, "Mode3": 0, "Faults": 0x8001, "Tick": 7},
     "WspCreep": {
@@ -213,6 +224,7 @@ def test_crc_check_values_of_the_spec() -> None:
 
 def test_crc_of_one_frame_against_independent_computations() -> None:
     signals = {"NO1": 0, "NC1": 0, "NO2": 0, "NC2": 0, "NO3": 0, "NC3": 0, "Tick": 0}
+    signals |= {"Pulse1": 0, "Pulse2": 0, "Pulse3": 0}
     data = CODEC.encode("ValveCommand", signals, counter=0)
     assert data == bytes.fromhex("3e00000000")
     covered = data[1:] + bytes([0x20])  # bytes 1..4, then data id 0x20

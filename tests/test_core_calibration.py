@@ -168,3 +168,45 @@ def test_the_two_wsp_valves_are_calibrated_apart_and_the_old_single_key_is_named
     assert "unknown field" in str(info.value) and "no_valve_conductance_dm3_s_bar" in str(
         info.value
     )
+
+
+@pytest.mark.parametrize(
+    "key, value, ok",
+    [
+        ("step_pulse_ms", 30, True),
+        ("break_pulse_ms", 10, True),
+        ("quick_pulse_ms", 0, True),
+        ("step_pulse_ms", 25, False),  # not a whole number of PulseN's 10 ms
+        ("break_pulse_ms", 40, False),  # more than PulseN's 2 bits carry (30 ms)
+        ("quick_pulse_ms", -10, False),
+    ],
+)
+def test_a_valve_pulse_is_one_the_valve_command_carries(
+    tmp_path: Path, key: str, value: int, ok: bool
+) -> None:
+    text = DEFAULT_PATH.read_text()
+    line = f"{key} = 0"
+    assert line in text
+    p = tmp_path / "pulse.toml"
+    p.write_text(text.replace(line, f"{key} = {value}", 1))
+    if ok:
+        assert getattr(load_calibration(p), key) == value
+        return
+    with pytest.raises(CalibrationError) as info:
+        load_calibration(p)
+    assert info.value.field == f"adaptive.{key}"
+    assert str(p) in str(info.value) and info.value.fix
+
+
+def test_a_pulse_as_long_as_the_tick_is_refused(tmp_path: Path) -> None:
+    text = DEFAULT_PATH.read_text()
+    p = tmp_path / "short_tick.toml"
+    # A 20 ms tick: a 30 ms pulse would outlast it.
+    p.write_text(
+        text.replace("tick_period_s = 0.1", "tick_period_s = 0.02", 1).replace(
+            "step_pulse_ms = 0", "step_pulse_ms = 30", 1
+        )
+    )
+    with pytest.raises(CalibrationError) as info:
+        load_calibration(p)
+    assert info.value.field == "adaptive.step_pulse_ms" and "20 ms tick" in str(info.value)

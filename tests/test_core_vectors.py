@@ -183,7 +183,8 @@ def replay(st: CoreState, v: Vectors, start: int, stop: int) -> list[str]:
         step(st, inp, out)
         for (name, _), want in zip(v.out_cols, outs, strict=True):
             base = name.rstrip("0123456789")
-            got = getattr(out, "no_cmd" if base == "no" else "nc_cmd" if base == "nc" else base)
+            attr = {"no": "no_cmd", "nc": "nc_cmd", "pulse": "pulse_ms"}.get(base, base)
+            got = getattr(out, attr)
             if isinstance(got, list):
                 got = got[int(name[len(base) :])]
             if got != want:

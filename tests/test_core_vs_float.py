@@ -14,7 +14,15 @@ firmware.estimator:
 - |creep| difference <= creep_error_bound(...);
 - the bogie decisions are identical, except on ticks where v_est is within its bound
   (+ rounding of the limit) of a band edge or the cut-off, or, per bogie, where a
-  wheelset's float creep is within its bound (+ threshold rounding) of the threshold.
+  wheelset's float creep is within its bound (+ threshold rounding) of the threshold;
+- the valve pulses are identical (the paper's logic has none: every command lasts the
+  tick).
+
+And the adaptive logic's valve pulses, against FloatAdaptive: on braking runs with
+slides and lost readings, a calibration whose re-application steps and hold breaks are
+pulses gives the float reference's pulses and bogie states on every tick until the two
+first part (near a threshold, rarely), and its pressure estimate stays within the
+reference's tolerance.
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ from hypothesis import strategies as hs
 from firmware import fixed
 from firmware.calibration import PAPER_PATH, load_calibration
 from firmware.core import CoreInputs, CoreOutputs, CoreState, init, step
+from firmware.faults import SAFETY_TIMER, WHEEL_FAULTY_MASK
 
 CLOCK_MASK = (1 << 20) - 1
 Q = 65536.0
@@ -155,6 +164,7 @@ def run_and_compare(sc: Scenario) -> tuple[int, int, int]:
         step(st, inp, out)
         ctx = f"tick {k}"
 
+        assert list(out.pulse_ms) == fo.pulse_ms == [0, 0, 0], ctx
         assert bool(st.v_est_ready) == fo.v_ready, ctx
         assert [bool(x) for x in st.ready] == fo.ready, ctx
         assert [bool(x) for x in st.fresh] == fo.fresh, ctx
@@ -236,3 +246,75 @@ def test_excused_decisions_are_rare() -> None:
     assert compared > 5000
     assert releases > 500  # both decisions were exercised
     assert excused <= 0.01 * (compared + excused)
+
+
+# --- the adaptive logic's valve pulses -----------------------------------------------------
+
+
+def _adaptive_pulsed_run(seed: int) -> tuple[int, int, bool]:
+    """One braking run (test_core_adaptive's profile: 3 s of coasting, then braking with
+    triangular slides; lost readings) under the adaptive logic with pulses, the fixed
+    core beside FloatAdaptive.  Returns (ticks compared, bogie ticks with a pulse,
+    whether the bogie states parted before the end)."""
+    from float_reference import EncoderSim, FloatAdaptive
+    from test_core_adaptive import PPR, R_CAL, adaptive_cal, params_of, speed_of
+
+    r = random.Random(seed)
+    n = r.randint(60, 160)
+    slides = [
+        (r.randint(0, 5), r.randint(30, n), r.randint(2, 25), r.uniform(0.005, 0.6))
+        for _ in range(r.randint(1, 4))
+    ]
+    lost = [(r.randint(0, 5), r.randint(30, n), r.randint(1, 12)) for _ in range(r.randint(0, 2))]
+    v0, a = r.uniform(8.0, 38.0), r.uniform(-1.1, -0.2)
+    cal = adaptive_cal(
+        safety_timer_s=20.0,
+        no_recovery_time_s=20.0,
+        zero_time_s=20.0,
+        step_pulse_ms=30,
+        quick_pulse_ms=20,
+        break_pulse_ms=30,
+    )
+    st = init(cal, debug=True)
+    ref = FloatAdaptive((R_CAL,) * 6, PPR, params_of(cal))
+    encs = [
+        EncoderSim(R_CAL, PPR, clock_offset_us=131_071 * j, count_offset=700 * j,
+                   phase=0.13 * j, v0=v0)
+        for j in range(6)
+    ]  # fmt: skip
+    for k in range(1, n + 2):
+        for j in range(6):
+            encs[j].drive_to(k * TICK, speed_of(k, v0, a, slides, j))
+    inp, out = CoreInputs(), CoreOutputs()
+    compared = pulsed = 0
+    for k in range(n):
+        latch_into(encs, inp, [0.097 + k * TICK] * 6)
+        for w, start, length in lost:
+            if start <= k < start + length:
+                inp.valid[w] = 0
+        step(st, inp, out)
+        f = ref.step(inp.pulse_count, inp.edge_time_us, inp.sample_time_us, inp.valid)
+        if out.faults & (WHEEL_FAULTY_MASK | SAFETY_TIMER):
+            break  # a safety reaction: the float reference has none
+        if list(out.bogie_state) != f.modes:
+            return compared, pulsed, True  # a comparison near its threshold parted them
+        assert list(out.pulse_ms) == f.pulse_ms, (seed, k, list(out.pulse_ms), f.pulse_ms)
+        for b in range(3):
+            assert abs(st.p_est[b] / Q - ref.p_est[b]) < ref.PRESS_EPS, (seed, k, b)
+        compared += 1
+        pulsed += sum(1 for x in out.pulse_ms if x)
+    assert st.width_violations == 0
+    return compared, pulsed, False
+
+
+def test_adaptive_valve_pulses_follow_the_float_reference() -> None:
+    compared = pulsed = parted = 0
+    runs = 40
+    for seed in range(runs):
+        c, p, gone = _adaptive_pulsed_run(seed)
+        compared += c
+        pulsed += p
+        parted += gone
+    assert compared > 3000
+    assert pulsed > 500  # the pulsed steps and breaks were exercised
+    assert parted <= runs // 10

@@ -152,9 +152,25 @@ def test_encoder_reading_layout(db: Database) -> None:
 def test_valve_command_layout(db: Database) -> None:
     m = db.get_message_by_name("ValveCommand")
     names = [s.name for s in m.signals]
-    assert names == ["Crc", "AliveCounter", "NO1", "NC1", "NO2", "NC2", "NO3", "NC3", "Tick"]
+    assert names == [
+        "Crc",
+        "AliveCounter",
+        "NO1",
+        "NC1",
+        "NO2",
+        "NC2",
+        "NO3",
+        "NC3",
+        "Pulse1",
+        "Pulse2",
+        "Pulse3",
+        "Tick",
+    ]
     for s in m.signals[2:8]:
         assert (s.length, s.is_signed) == (1, False)
+    # A pulse of 10, 20 or 30 ms in 2 bits (0 = the whole tick), below the 100 ms tick.
+    for s in m.signals[8:11]:
+        assert (s.length, s.is_signed, s.scale, s.offset, s.unit) == (2, False, 10, 0, "ms")
     tick = m.get_signal_by_name("Tick")
     assert (tick.length, tick.is_signed) == (16, False)
     assert "PLANT" in m.receivers

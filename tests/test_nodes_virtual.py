@@ -7,6 +7,7 @@ fallback, lockstep) without any kernel CAN.
 
 from __future__ import annotations
 
+import dataclasses
 import signal
 import subprocess
 import sys
@@ -21,7 +22,7 @@ from can_dbc import Codec
 from firmware.board import Board
 from firmware.process import FirmwareNode
 from hil.offline import run
-from hil.paper_controller import PaperController, calibration_for
+from hil.paper_controller import PaperController, calibration_for, core_controller
 from plant_sim.params import load_params
 from plant_sim.plant import Plant
 from plant_sim.process import PlantNode
@@ -55,6 +56,44 @@ def test_lockstep_nodes_on_virtual_bus_match_in_process_sim(buses) -> None:  # t
     assert node.plant.stopped
     assert node.plant.distance_since_brake == ref.series.stopping_distance_m
     assert fw.ticks == ref.ticks
+
+
+def test_valve_pulses_on_the_virtual_bus_match_in_process_sim(buses) -> None:  # type: ignore[no-untyped-def]
+    """The adaptive logic with pulsed steps: ValveCommand carries each PulseN and the
+    plant node's valve driver times it as the in-process loop does."""
+    sc = load_scenario("degraded-loaded-40")
+    params = load_params(sc.wagon)
+    cal = dataclasses.replace(
+        calibration_for(sc, controller="adaptive"),
+        step_pulse_ms=30,
+        quick_pulse_ms=20,
+        break_pulse_ms=30,
+    )
+    fw = FirmwareNode(buses[0], Board(cal), "adaptive")
+    thread = threading.Thread(target=fw.run_lockstep, daemon=True)
+    thread.start()
+    node = PlantNode(buses[1], Plant(params, sc))
+    node.run_lockstep()
+    fw.stop = True
+    thread.join(5)
+    assert not thread.is_alive()
+    assert node.missed_commands == 0 and node.rejected == {} and fw.rejected == {}
+    ctl = core_controller("adaptive", sc, cal)
+    pulses: list[int] = []
+    tick = ctl.tick
+
+    def counting(*args):  # type: ignore[no-untyped-def]
+        tick(*args)
+        pulses.extend(p for p in ctl.pulse_ms if p)
+
+    ctl.tick = counting  # type: ignore[method-assign]
+    ref = run(params, sc, ctl)
+    assert set(pulses) >= {20, 30}  # the run pulses, both widths
+    assert node.plant.stopped
+    assert node.plant.distance_since_brake == ref.series.stopping_distance_m
+    assert node.plant.valve_cycles == ref.plant.valve_cycles
+    unpulsed = run(params, sc, core_controller("adaptive", sc))
+    assert unpulsed.plant.valve_cycles != ref.plant.valve_cycles
 
 
 def test_a_run_ending_on_a_tick_publishes_no_readings_after_its_last_sync(buses) -> None:  # type: ignore[no-untyped-def]

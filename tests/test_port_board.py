@@ -12,6 +12,7 @@ from the C side.
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import gzip
 import random
 import subprocess
@@ -25,12 +26,14 @@ from hypothesis import strategies as st
 
 from can_dbc import ENCODER_MESSAGES, AliveCounterChecker, Codec, e2e_crc
 from can_dbc.codec import COUNTER_MODULO, CounterStatus
-from can_dbc.controller import CREEP, STATUS, BoardFrames
+from can_dbc.controller import CREEP, STATUS, BoardFrames, valve_pulse_raw, valve_solenoids
 from can_dbc.golden import GOLDEN_PATH
 from can_dbc.scaling import FixedToRaw, fixed_to_raw
 from firmware import nvm
 from firmware.board import Board
-from firmware.calibration import load_calibration
+from firmware.c_core import consts_of
+from firmware.calibration import Calibration, load_calibration
+from firmware.core import init
 from firmware.fixed import Q16_SHIFT, WHEEL_FACTOR_ONE, WHEEL_FACTOR_SHIFT
 from firmware.process import ENCODER_COUNTER_MAX_DELTA, FirmwareNode
 
@@ -84,6 +87,9 @@ def lib() -> Any:
     so.wsp_rec_overruns.restype = ctypes.c_uint32
     so.wsp_rec_ticks.restype = ctypes.c_uint32
     so.wsp_rec_valves.restype = ctypes.c_uint8
+    so.wsp_rec_pulse_ms.argtypes = [ctypes.c_uint]
+    so.wsp_rec_pulse_ms.restype = ctypes.c_uint8
+    so.wsp_rec_init_consts.argtypes = [ctypes.c_void_p, ctypes.c_uint8]
     so.wsp_rec_bus_gone.restype = ctypes.c_uint8
     so.wsp_board_reject_name.restype = ctypes.c_char_p
     so.wsp_e2e_crc.argtypes = [ctypes.c_char_p, ctypes.c_size_t, ctypes.c_uint8]
@@ -185,12 +191,21 @@ class _RecordingBus:
 class _Pair:
     """The Python firmware node and the C board, fed the same frames."""
 
-    def __init__(self, lib: Any, controller: str = "adaptive") -> None:
+    def __init__(
+        self, lib: Any, controller: str = "adaptive", cal: Calibration | None = None
+    ) -> None:
         self.lib = lib
-        lib.wsp_rec_init(0 if controller == "off" else 1)
+        on = 0 if controller == "off" else 1
+        if cal is None:
+            lib.wsp_rec_init(on)  # the build's calibration header: the default
+            cal = load_calibration()
+        else:  # the constants Python's init derives from cal, as the emitter writes them
+            self.consts = consts_of(init(cal))
+            lib.wsp_rec_init_consts(ctypes.byref(self.consts), on)
         self.board = lib.wsp_rec_board()
         self.bus = _RecordingBus()
-        self.node = FirmwareNode(self.bus, Board(load_calibration()), controller)  # type: ignore[arg-type]
+        self.node = FirmwareNode(self.bus, Board(cal), controller)  # type: ignore[arg-type]
+        self.pulsed = 0  # ticks whose ValveCommand carried a pulse
         # power-up without an NVM: factors of 1, the startup diagnostics
         lib.wsp_rec_power_up(FRAMES.nvm_code(nvm.NO_NVM), None, 0)
         self.node.power_up()
@@ -235,7 +250,12 @@ class _Pair:
         assert len(c) > 0
         if expect_valves:
             valves = next(d for i, d in py if i == self.node.codec.frame_id("ValveCommand"))
-            assert self.lib.wsp_rec_valves() == self.node.frames.read_valves(valves).bits
+            word = self.node.frames.read_valves(valves).bits
+            assert self.lib.wsp_rec_valves() == valve_solenoids(word)
+            step = self.node.frames.pulse_step_ms
+            pulses = [valve_pulse_raw(word, b) * step for b in range(3)]
+            assert [self.lib.wsp_rec_pulse_ms(b) for b in range(3)] == pulses
+            self.pulsed += any(pulses)
 
     def c_rejected(self) -> dict[str, int]:
         out = {}
@@ -246,13 +266,17 @@ class _Pair:
         return out
 
 
+def _trace() -> list[can.Message]:
+    with gzip.open(TRACE, "rt") as fh:
+        return list(can.CanutilsLogReader(fh))
+
+
 def test_reference_trace_through_both_boards(lib: Any, tmp_path: Path) -> None:
     """Every frame of a recorded lockstep HIL run: the same answers on every Sync,
     and the factors saved when the wagon stops, on the same tick."""
     pair = _Pair(lib)
     pair.node.nvm_path = tmp_path / "nvm.bin"
-    with gzip.open(TRACE, "rt") as fh:
-        frames = list(can.CanutilsLogReader(fh))
+    frames = _trace()
     syncs = c_saves = 0
     for msg in frames:
         pair.feed(msg)
@@ -265,6 +289,24 @@ def test_reference_trace_through_both_boards(lib: Any, tmp_path: Path) -> None:
     pair.node.send_safe_state()
     assert pair.c_sent() == pair.py_sent()
     assert lib.wsp_rec_valves() == 0
+    assert [lib.wsp_rec_pulse_ms(b) for b in range(3)] == [0, 0, 0]
+
+
+def test_valve_pulses_on_the_wire_and_to_the_hal_as_python(lib: Any) -> None:
+    """The reference trace through both boards on a calibration whose re-application
+    steps and hold breaks are pulses: the same ValveCommand frames (PulseN in its
+    steps), the same pulses handed to the HAL, and pulses did go out."""
+    cal = dataclasses.replace(
+        load_calibration(), step_pulse_ms=30, quick_pulse_ms=20, break_pulse_ms=30
+    )
+    pair = _Pair(lib, cal=cal)
+    for msg in _trace():
+        pair.feed(msg)
+    assert pair.pulsed > 5, pair.pulsed
+    lib.wsp_board_safe_state(pair.board)
+    pair.node.send_safe_state()
+    assert pair.c_sent() == pair.py_sent()
+    assert [lib.wsp_rec_pulse_ms(b) for b in range(3)] == [0, 0, 0]
 
 
 def _mutate(msg: can.Message, rng: random.Random, codec: Codec) -> can.Message:

@@ -2,16 +2,16 @@
 
 Each example is a calibration (both logics, paper and adaptive; radii, pulses per turn
 down to 1, tick period, a_min, reference rank, thresholds, the adaptive logic's
-learning and modulation constants, debug on or off), diameter factors loaded or not
-(valid, out of band, wrong length: load_factors' result compared too) and a run of up to
-250 ticks from an integer encoder model per wheelset: its own pulse rate (0 to 4095
-pulses a tick, so 12-bit count wraps and zero pulses), or all six coasting together
-(radius ratios within the band, slowly braking, short slides of one wheelset: the
-adaptive logic learns and modulates), 20-bit clock wraps with jitter, locks, and
-readings tampered with: valid 0, 2 or 255, counts and times beyond their widths (up to
-the C type's maximum), stale and repeated samples, an edge after its sample, long gaps
-(re-seed) and readings of random bits.  After every step every output field AND every
-field of the changing state (CoreVars) must be equal.
+learning and modulation constants and its valve pulses, debug on or off), diameter
+factors loaded or not (valid, out of band, wrong length: load_factors' result compared
+too) and a run of up to 250 ticks from an integer encoder model per wheelset: its own
+pulse rate (0 to 4095 pulses a tick, so 12-bit count wraps and zero pulses), or all six
+coasting together (radius ratios within the band, slowly braking, short slides of one
+wheelset: the adaptive logic learns and modulates), 20-bit clock wraps with jitter,
+locks, and readings tampered with: valid 0, 2 or 255, counts and times beyond their
+widths (up to the C type's maximum), stale and repeated samples, an edge after its
+sample, long gaps (re-seed) and readings of random bits.  After every step every output
+field AND every field of the changing state (CoreVars) must be equal.
 """
 
 from __future__ import annotations
@@ -83,6 +83,10 @@ def cases(draw: hs.DrawFn) -> Case:
         no_valve_conductance_dm3_s_bar=draw(hs.sampled_from([0.5, 5.0, 10.0, 100.0])),
         nc_valve_conductance_dm3_s_bar=draw(hs.sampled_from([0.5, 10.0, 100.0])),
         valve_critical_ratio=draw(hs.sampled_from([0.05, 0.3, 0.9])),
+        # valve pulses, also as long as the tick or longer (the whole tick's step)
+        step_pulse_ms=draw(hs.sampled_from([0, 10, 30, 100, 250])),
+        quick_pulse_ms=draw(hs.sampled_from([0, 20, 50, 255])),
+        break_pulse_ms=draw(hs.sampled_from([0, 10, 30, 255])),
     )
     one = 1 << 24
     factors = draw(
@@ -172,7 +176,7 @@ def compare(k: int, py: CoreState, out_py: CoreOutputs, c_out: CoreOutputs, c_va
 def run_both(case: Case) -> set[str]:
     """Step both cores through the case; return what was reached (coverage): the fault
     bits by name, "state<N>" for each bogie state, "learned", "factor_moved",
-    "target_moved"."""
+    "target_moved", "pulsed" (a valve pulse commanded)."""
     from firmware.c_core import CCore
 
     py = init(case.cal, debug=case.debug)
@@ -240,6 +244,8 @@ def run_both(case: Case) -> set[str]:
             seen.add("factor_moved")
         if any(t != py.target_init for t in py.target):
             seen.add("target_moved")
+        if any(out_py.pulse_ms):
+            seen.add("pulsed")
     return seen
 
 
@@ -252,8 +258,8 @@ def test_c_core_equals_python_core_outputs_and_state_every_step(case: Case) -> N
 def test_the_drawn_runs_reach_the_cores_branches() -> None:
     """The generator is not vacuous: over a fixed set of cases of each logic, the paths
     above (saturation, re-seed, stale, range, jump, the safety timer; for the adaptive
-    logic also learning to the end, factors clamped at the band, a moving creep target
-    and HOLD) all occur, with both cores still equal."""
+    logic also learning to the end, factors clamped at the band, a moving creep target,
+    HOLD and valve pulses) all occur, with both cores still equal."""
     base = load_calibration()
     rng = random.Random(7)
     need = {
@@ -262,7 +268,7 @@ def test_the_drawn_runs_reach_the_cores_branches() -> None:
         "adaptive": {"SATURATED", "WHEEL_RESEEDED", "WHEEL_STALE", "INPUT_RANGE",
                      "SAFETY_TIMER", "FACTORS_UNLEARNED", "FACTORS_REJECTED",
                      "FACTOR_OUT_OF_BAND", "learned", "factor_moved", "target_moved",
-                     "state0", "state1", "state2", "state3"},
+                     "state0", "state1", "state2", "state3", "pulsed"},
     }  # fmt: skip
     for mode, want in need.items():
         seen: set[str] = set()
@@ -279,6 +285,9 @@ def test_the_drawn_runs_reach_the_cores_branches() -> None:
                 factor_band_pct=[0.1, 3.0][(i // 2) % 2],
                 learn_settle_s=0.1,
                 learned_after_s=1.0,
+                step_pulse_ms=30 if i % 4 >= 2 else 0,
+                quick_pulse_ms=20 if i % 4 >= 2 else 0,
+                break_pulse_ms=30 if i % 4 >= 2 else 0,
             )
             factors = ((1 << 24) + 10**7,) * 6 if i % 5 == 0 else None  # out of band
             tamper = [0.0, 0.02][(i // 2) % 2] if coast else [0.0, 0.1, 0.5][(i // 6) % 3]

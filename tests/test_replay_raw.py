@@ -55,7 +55,8 @@ def test_shift_and_mask_equals_cantools(frame: tuple[str, dict[str, int]]) -> No
     if name == "ValveCommand":
         rec = BOARD.read_valves(data)
         assert (rec.tick, rec.counter) == (values["Tick"], values["AliveCounter"])
-        assert rec.bits == sum(values[n] << i for i, n in enumerate(BOARD.valve_names))
+        pulses = sum(values[f"Pulse{b + 1}"] << (6 + 2 * b) for b in range(3))
+        assert rec.bits == sum(values[n] << i for i, n in enumerate(BOARD.valve_names)) + pulses
         assert BOARD.valve_crc_ok(data)
         assert not BOARD.valve_crc_ok(bytes([data[0] ^ 1]) + data[1:])
     elif name == "WspStatus":
@@ -80,12 +81,15 @@ def test_replayer_fields_are_the_dbc_positions() -> None:
 
 def test_valve_bits_pack_in_bogie_order() -> None:
     values = {"NO1": 1, "NC1": 0, "NO2": 0, "NC2": 1, "NO3": 1, "NC3": 1, "Tick": 77}
+    values |= {"Pulse1": 3, "Pulse2": 0, "Pulse3": 1}  # raw: 30 ms, the tick, 10 ms
     data = CODEC.encode("ValveCommand", {**values, "AliveCounter": 5}, scaling=False)
     rec = BOARD.read_valves(data)
-    # bit i: NO1, NC1, NO2, NC2, NO3, NC3
-    assert rec.bits == 0b111001 and rec.tick == 77 and rec.counter == 5
+    # bit i: NO1, NC1, NO2, NC2, NO3, NC3, then 2 bits of pulse per bogie
+    word = 0b01_00_11_111001
+    assert rec.bits == word and rec.tick == 77 and rec.counter == 5
+    assert BOARD.valve_bits([1, 0, 1], [0, 1, 1], [30, 0, 10]) == word
     assert BOARD.valve_bits([1, 0, 1], [0, 1, 1]) == 0b111001
-    assert BOARD.valve_signals(0b111001, 77 + 65536) == values
+    assert BOARD.valve_signals(word, 77 + 65536) == values
 
 
 def test_sync_time_needs_a_whole_frame() -> None:

@@ -167,3 +167,27 @@ def test_bad_trace_is_a_clean_error(tmp_path: Path, capsys) -> None:
     assert wsp(["report", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "x.log:2" in err and "Traceback" not in err
+
+
+def test_pulsed_fills_count_as_cycles_and_time_out_of_fill() -> None:
+    """A fill with a pulse holds after it: 100 ms less the pulse out of fill, and one
+    fill -> not-fill transition in the tick (worked out by hand per bogie below)."""
+    from hil.report import controller_metrics
+    from hil.trace import TraceRun, ValveFrame
+
+    run = TraceRun(path="hand-made")
+    # bogie 1: fill, fill+30 ms, hold, fill          -> cycles 1 (the pulse ends in the
+    #          hold that lasts on), out 0.07 + 0.1 = 0.17 s
+    # bogie 2: fill+20 ms, fill+20 ms, fill, release -> cycles 3, out 0.08 + 0.08 + 0.1
+    # bogie 3: fill every tick                       -> cycles 0, out 0
+    cmds = [
+        ((0, 0, 0), (0, 0, 0), (0, 20, 0)),
+        ((0, 0, 0), (0, 0, 0), (30, 20, 0)),
+        ((1, 0, 0), (0, 0, 0), (0, 0, 0)),
+        ((0, 1, 0), (0, 1, 0), (0, 0, 0)),
+    ]
+    for k, (no, nc, pulse) in enumerate(cmds):
+        run.valve_commands.append(ValveFrame(0.1 * k, k, no, nc, pulse))
+    m, _ = controller_metrics(run, [])
+    assert m["valve_cycles"] == [1, 3, 0]
+    assert m["time_out_of_fill_s"] == [0.17, 0.26, 0.0]

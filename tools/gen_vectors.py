@@ -92,11 +92,12 @@ OUTPUT_COLUMNS: list[tuple[str, str, str]] = [
     *_group("bogie_state", N_B, "uint8", "0 OFF, 1 FILL, 2 HOLD, 3 RELEASE"),
     ("faults", "uint32", "bits of firmware.faults, this tick"),
     ("tick", "uint16", "CoreOutputs.tick, wrapping"),
+    *_group("pulse", N_B, "uint8", "pulse_ms, ms of the fill or release before the bogie holds"),
 ]
 COLUMNS = INPUT_COLUMNS + OUTPUT_COLUMNS
 N_INPUT_FIELDS = len(INPUT_COLUMNS)  # 25
-N_OUTPUT_FIELDS = len(OUTPUT_COLUMNS)  # 24
-N_TOKENS = 2 * len(COLUMNS) + 1  # 99, with the '|'
+N_OUTPUT_FIELDS = len(OUTPUT_COLUMNS)  # 27
+N_TOKENS = 2 * len(COLUMNS) + 1  # 105, with the '|'
 
 
 def fmt_field(value: int, ctype: str) -> str:
@@ -124,6 +125,7 @@ def row_of(k: int, inp: CoreInputs, out: CoreOutputs) -> tuple[int, ...]:
         *out.bogie_state,
         out.faults,
         out.tick,
+        *out.pulse_ms,
     )
 
 

@@ -99,6 +99,8 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
             out->bogie_state[b] = (uint8_t)WSP_BOGIE_FILL;
             out->no_cmd[b] = 0;
             out->nc_cmd[b] = 0;
+            out->pulse_ms[b] = 0;
+            v->pulse[b] = 0;
             v->prev_mode[b] = (uint8_t)WSP_BOGIE_FILL;
             wsp_track_pressure(st, b, WSP_BOGIE_FILL);
         }
@@ -123,12 +125,14 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
         for (b = 0; b < WSP_N_BOGIES; b++) {
             int a = 2 * b;
             int32_t lim = wsp_sat32((int64_t)v->target[b] + margin);
-            uint32_t found = wsp_check_recovery(
-                st, b, wsp_recovery_creep(st, a, out->creep[a], dv_est, lim),
-                wsp_recovery_creep(st, a + 1, out->creep[a + 1], dv_est, lim), lim, active);
+            uint32_t found;
             uint32_t mode;
             uint32_t at_full;
             uint32_t bad;
+            v->pulse[b] = 0;
+            found = wsp_check_recovery(
+                st, b, wsp_recovery_creep(st, a, out->creep[a], dv_est, lim),
+                wsp_recovery_creep(st, a + 1, out->creep[a + 1], dv_est, lim), lim, active);
             faults |= found;
             unusable |= (found & WSP_WHEEL_FAULTY_MASK) >> WSP_WHEEL_FAULTY_SHIFT;
             bad = (unusable & (3u << a)) ? 1u : 0u;
@@ -148,6 +152,7 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
                 /* A hold that reached its limit ends in one fill step. */
                 mode = WSP_BOGIE_FILL;
                 v->step_count[b] = 0;
+                v->pulse[b] = c->break_pulse;
             }
             if (active != 0u &&
                 wsp_bogie_guard(st, b, mode, bad, mode >= WSP_BOGIE_HOLD ? 1u : 0u) != 0u) {
@@ -155,9 +160,13 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
                 v->mod_active[b] = 0;
             }
             faults |= wsp_bogie_faults(st, b);
+            if (mode != WSP_BOGIE_FILL) {
+                v->pulse[b] = 0;
+            }
             out->bogie_state[b] = (uint8_t)mode;
             out->no_cmd[b] = (mode >= WSP_BOGIE_HOLD) ? 1u : 0u;
             out->nc_cmd[b] = (mode == WSP_BOGIE_RELEASE) ? 1u : 0u;
+            out->pulse_ms[b] = v->pulse[b];
             v->prev_mode[b] = (uint8_t)mode;
             wsp_track_pressure(st, b, mode);
         }
@@ -282,6 +291,7 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     uint32_t room;
     int32_t low;
     int32_t p;
+    int32_t rise;
     int64_t slip;
     int64_t aim;
     int32_t gate; /* the creep a runaway must also show (adaptive.modulate) */
@@ -403,10 +413,8 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
      * each spaced less than the one before while none causes a runaway. */
     slip = v->p_slip[b];
     aim = slip - slip * c->reapply_gap / WSP_Q16_ONE; /* both >= 0 */
-    quick = ((int64_t)p + wsp_press_step(c->fill_step, b, p, c->p_seg) <= aim ||
-             v->rail_back[b] != 0)
-                ? 1u
-                : 0u;
+    rise = wsp_pulse_share(st, wsp_press_step(c->fill_step, b, p, c->p_seg), c->quick_pulse);
+    quick = ((int64_t)p + rise <= aim || v->rail_back[b] != 0) ? 1u : 0u;
     hold = quick != 0u ? c->reapply_hold : v->hold_len[b];
     /* The lowest creep of the wagon's wheelsets (>= 0): what they all show is v_est's
      * error (v_est follows wheels that all creep), not this bogie's pressure. */
@@ -422,8 +430,10 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     room = (quick != 0u || (int64_t)cmax - low < wsp_floor_shr(v->target[b], 1)) ? 1u : 0u;
     if (v->step_count[b] >= hold && room != 0u) {
         v->step_count[b] = 0;
+        v->pulse[b] = c->quick_pulse;
         if (quick == 0u) {
             uint32_t h = (uint32_t)v->hold_len[b] >> 1;
+            v->pulse[b] = c->step_pulse;
             if (h < c->reapply_hold) {
                 h = c->reapply_hold;
             }
@@ -520,19 +530,30 @@ int32_t wsp_press_step(const int32_t *table, int b, int32_t p, int32_t seg)
     return (int32_t)(lo + ((int64_t)table[i + 1] - lo) * ((int64_t)p - (int64_t)k * seg) / seg);
 }
 
+int32_t wsp_pulse_share(const wsp_core_state_t *st, int32_t step, uint32_t pulse)
+{
+    if (pulse == 0u || pulse >= st->c.tick_ms) {
+        return step;
+    }
+    /* both >= 0, so C's / is Python's // here */
+    return (int32_t)((int64_t)step * pulse / st->c.tick_ms);
+}
+
 void wsp_track_pressure(wsp_core_state_t *st, int b, uint32_t mode)
 {
     wsp_core_vars_t *v = &st->v;
     const wsp_core_consts_t *c = &st->c;
     int64_t p = v->p_est[b];
     if (mode == WSP_BOGIE_RELEASE) {
-        p -= wsp_press_step(c->vent_step, b, (int32_t)p, c->p_seg);
+        p -= wsp_pulse_share(st, wsp_press_step(c->vent_step, b, (int32_t)p, c->p_seg),
+                             v->pulse[b]);
         if (p < 0) {
             p = 0;
         }
         v->filled[b] = 0;
     } else if (mode != WSP_BOGIE_HOLD) {
-        p += wsp_press_step(c->fill_step, b, (int32_t)p, c->p_seg);
+        p += wsp_pulse_share(st, wsp_press_step(c->fill_step, b, (int32_t)p, c->p_seg),
+                             v->pulse[b]);
         if (p > c->p_full) {
             p = c->p_full;
         }

@@ -48,7 +48,11 @@ int32_t wsp_recovery_creep(const wsp_core_state_t *st, int j, int32_t c, int32_t
  * (fill_step or vent_step, spacing seg > 0). */
 int32_t wsp_press_step(const int32_t *table, int b, int32_t p, int32_t seg);
 
-/* Advance bogie b's pressure estimate by one tick of mode. */
+/* The part of a tick's pressure step (Q16 bar, >= 0) that a pulse of `pulse` ms gives
+ * (0, or at least the tick: the whole step); linear in the pulse (adaptive.pulse_share). */
+int32_t wsp_pulse_share(const wsp_core_state_t *st, int32_t step, uint32_t pulse);
+
+/* Advance bogie b's pressure estimate by one tick of mode and its pulse (v.pulse[b]). */
 void wsp_track_pressure(wsp_core_state_t *st, int b, uint32_t mode);
 
 #endif /* WSP_ADAPTIVE_H */

@@ -188,7 +188,16 @@ void wsp_board_send_diagnostics(wsp_board_t *b, uint8_t startup)
     send(b, WSP_DIAG2_ID, data, WSP_DIAG2_PACK(data, &d2, sizeof data));
 }
 
-static void send_valves(wsp_board_t *b, uint8_t bits, uint16_t tick)
+/* ValveCommand PulseN of a pulse in ms: whole steps of the DBC's factor, saturating
+ * (BoardFrames.valve_bits; a calibration gives only pulses it carries exactly). */
+static uint8_t pulse_raw(uint8_t ms)
+{
+    unsigned raw = ms / WSP_PULSE_STEP_MS;
+    return (uint8_t)(raw > WSP_PULSE_RAW_MAX ? WSP_PULSE_RAW_MAX : raw);
+}
+
+static void send_valves(wsp_board_t *b, uint8_t bits, const uint8_t pulse_ms[WSP_N_BOGIES],
+                        uint16_t tick)
 {
     WSP_VALVE_FIELDS v;
     uint8_t data[WSP_FRAME_MAX_DLC];
@@ -202,6 +211,9 @@ static void send_valves(wsp_board_t *b, uint8_t bits, uint16_t tick)
     v.nc2 = (uint8_t)((bits >> 3) & 1u);
     v.no3 = (uint8_t)((bits >> 4) & 1u);
     v.nc3 = (uint8_t)((bits >> 5) & 1u);
+    v.pulse1 = pulse_raw(pulse_ms[0]);
+    v.pulse2 = pulse_raw(pulse_ms[1]);
+    v.pulse3 = pulse_raw(pulse_ms[2]);
     v.tick = tick;
     int n = WSP_VALVE_PACK(data, &v, sizeof data);
     if (n > 0) {
@@ -210,11 +222,15 @@ static void send_valves(wsp_board_t *b, uint8_t bits, uint16_t tick)
     send(b, WSP_VALVE_COMMAND_ID, data, n);
 }
 
-static void set_valves(wsp_board_t *b, uint8_t bits)
+static void set_valves(wsp_board_t *b, uint8_t bits, const uint8_t pulse_ms[WSP_N_BOGIES])
 {
     b->valves = bits;
+    memcpy(b->pulse_ms, pulse_ms, sizeof b->pulse_ms);
     wsp_hal_set_valves(bits);
+    wsp_hal_valve_pulses(b->pulse_ms);
 }
+
+static const uint8_t no_pulses[WSP_N_BOGIES]; /* every command the whole tick */
 
 static const wsp_core_outputs_t *tick(wsp_board_t *b, int use_tick, uint16_t tick_no)
 {
@@ -233,13 +249,16 @@ static const wsp_core_outputs_t *tick(wsp_board_t *b, int use_tick, uint16_t tic
     int on = b->controller == WSP_BOARD_CONTROLLER_ON;
 
     uint8_t bits = 0;
+    uint8_t pulses[WSP_N_BOGIES] = {0}; /* the controller off: none */
     if (on) {
         for (int k = 0; k < WSP_N_BOGIES; k++) {
             bits |= (uint8_t)(((o->no_cmd[k] & 1u) << (2 * k)) | ((o->nc_cmd[k] & 1u) << (2 * k + 1)));
+            /* the pulse ValveCommand carries, so the HAL drives what the frame says */
+            pulses[k] = (uint8_t)(pulse_raw(o->pulse_ms[k]) * WSP_PULSE_STEP_MS);
         }
     }
-    set_valves(b, bits);
-    send_valves(b, bits, t);
+    set_valves(b, bits, pulses);
+    send_valves(b, bits, pulses, t);
 
     WSP_STATUS_FIELDS st;
     uint8_t data[WSP_FRAME_MAX_DLC];
@@ -290,8 +309,8 @@ int wsp_board_faults_changed(const wsp_board_t *b, uint32_t previous)
 
 void wsp_board_safe_state(wsp_board_t *b)
 {
-    set_valves(b, 0);
-    send_valves(b, 0, b->core.v.tick);
+    set_valves(b, 0, no_pulses);
+    send_valves(b, 0, no_pulses, b->core.v.tick);
 }
 
 void wsp_board_rt_start(wsp_board_t *b)

@@ -22,7 +22,8 @@
  *
  * Send: after each step ValveCommand (E2E protected, its own running alive counter),
  * WspStatus and WspCreep, packed by cantools' generated codec with the DBC's scaling
- * (wsp_wire.h), and the six solenoids through wsp_hal_set_valves; after every
+ * (wsp_wire.h), and the six solenoids through wsp_hal_set_valves with the core's
+ * valve pulses (ValveCommand's PulseN) through wsp_hal_valve_pulses; after every
  * WSP_DIAG_EVERY_TICKS ticks (and at power-up) the diagnostics WspDiag1/WspDiag2
  * (learned wheel factors, learned flags, NVM load result, logic). With the controller
  * off the valves stay de-energised and every bogie is reported OFF (the process's
@@ -35,8 +36,8 @@
  * a controlled shutdown).
  *
  * Nothing here allocates, blocks or prints; the board struct is the whole state
- * (672 bytes on the host, the core 392 of them). The fault log and the statistics file of the
- * Linux process are that process's (firmware/c/linux/).
+ * (1352 bytes on the host, the core 1056 of them). The fault log and the statistics
+ * file of the Linux process are that process's (firmware/c/linux/).
  */
 #ifndef WSP_BOARD_H
 #define WSP_BOARD_H
@@ -87,6 +88,7 @@ typedef struct {
     uint8_t controller;    /* WSP_BOARD_CONTROLLER_* */
     uint8_t valve_counter; /* next ValveCommand alive counter */
     uint8_t valves;        /* solenoid bits last set (wsp_hal_set_valves) */
+    uint8_t pulse_ms[WSP_N_BOGIES]; /* their pulses, ms (wsp_hal_valve_pulses) */
     uint8_t bus_gone;      /* wsp_hal_send said the bus went away: stop */
     uint8_t nvm_code;      /* NvmLoad code of the power-up load (WSP_NVM_*) */
     uint8_t logic_code;    /* Logic code of the calibration's logic */
@@ -138,7 +140,7 @@ const wsp_core_outputs_t *wsp_board_tick(wsp_board_t *b);
 /* 1 when the faults of the last tick differ from the tick before (for a fault log). */
 int wsp_board_faults_changed(const wsp_board_t *b, uint32_t previous);
 
-/* Valves de-energised (fill, brakes applied) and a ValveCommand saying so. */
+/* Valves de-energised (fill, brakes applied, no pulses) and a ValveCommand saying so. */
 void wsp_board_safe_state(wsp_board_t *b);
 
 /* Realtime: the first deadline is one period after now. */

@@ -95,6 +95,7 @@ void wsp_core_step(wsp_core_state_t *st, const wsp_core_inputs_t *in, wsp_core_o
             out->bogie_state[b] = (uint8_t)WSP_BOGIE_FILL;
             out->no_cmd[b] = 0;
             out->nc_cmd[b] = 0;
+            out->pulse_ms[b] = 0;
         }
     } else {
         int32_t thr = wsp_threshold_q16(c->band_lower, c->threshold, c->n_bands, v_est);
@@ -118,6 +119,7 @@ void wsp_core_step(wsp_core_state_t *st, const wsp_core_inputs_t *in, wsp_core_o
             out->bogie_state[b] = (uint8_t)mode;
             out->no_cmd[b] = (mode >= WSP_BOGIE_HOLD) ? 1u : 0u;
             out->nc_cmd[b] = (mode == WSP_BOGIE_RELEASE) ? 1u : 0u;
+            out->pulse_ms[b] = 0; /* the paper's commands last the whole tick */
         }
     }
 

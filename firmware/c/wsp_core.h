@@ -62,6 +62,9 @@ typedef struct wsp_core_outputs {
     uint8_t bogie_state[WSP_N_BOGIES];     /* 0 OFF, 1 FILL, 2 HOLD, 3 RELEASE */
     uint32_t faults;                       /* wsp_faults.h bits, this tick */
     uint16_t tick;                         /* step index since reset, wrapping */
+    /* ms the bogie's fill or release lasts before it holds for the rest of the tick
+     * (ValveCommand PulseN); 0 = the whole tick */
+    uint8_t pulse_ms[WSP_N_BOGIES];
 } wsp_core_outputs_t;
 
 /* The changing state (CoreVars): zeroed by wsp_core_reset, written by every step. */
@@ -111,6 +114,7 @@ typedef struct wsp_core_vars {
     uint8_t since_release[WSP_N_BOGIES]; /* ticks since the last release (saturating) */
     uint8_t rising[WSP_N_BOGIES];    /* a wheelset re-accelerated on the previous tick */
     uint8_t rail_back[WSP_N_BOGIES]; /* the rail came back: quick steps to full */
+    uint8_t pulse[WSP_N_BOGIES];     /* ms of this tick's fill, then hold (0: whole tick) */
 } wsp_core_vars_t;
 
 /* The constants wsp_core_init copies (CoreState's own fields); step only reads them.
@@ -156,6 +160,10 @@ typedef struct wsp_core_consts {
     uint8_t step_runaway; /* hold ticks after a step within which a runaway is its */
     uint8_t near_max;     /* the most near_hold grows to */
     uint8_t anticipate;  /* release ticks of the others when one runs away from full */
+    uint16_t tick_ms;    /* the tick period in ms (> 0; a pulse's share of a tick) */
+    uint8_t step_pulse;  /* ms of a slow re-application step's fill (0: a whole tick) */
+    uint8_t quick_pulse; /* ms of a quick re-application step's fill (0: a whole tick) */
+    uint8_t break_pulse; /* ms of the fill that ends a hold at its limit (0: a whole tick) */
     int32_t p_full;      /* Q16 bar gauge */
     int32_t p_seg;       /* Q16 bar, > 0 */
     int32_t p_end;       /* Q16 bar gauge */

@@ -1,7 +1,7 @@
 /*
  * wsp_hal.h - what a board provides to the WSP board glue (wsp_board.c).
  *
- * Three functions, implemented once per board (firmware/c/linux/ on SocketCAN, an
+ * Four functions, implemented once per board (firmware/c/linux/ on SocketCAN, an
  * MCU's CAN controller and GPIOs on a real board). The glue calls them from
  * wsp_board_tick() and wsp_board_safe_state() only, never from wsp_board_on_frame(),
  * so a board may feed received frames from its CAN receive interrupt and tick from
@@ -20,6 +20,8 @@
 #define WSP_HAL_H
 
 #include <stdint.h>
+
+#include "wsp_core.h"
 
 #define WSP_FRAME_MAX_DLC 8u
 
@@ -52,6 +54,16 @@ int wsp_hal_send(const wsp_frame_t *frame);
  * bench the solenoids are the plant's (it reads ValveCommand); the Linux HAL only
  * keeps the last value. */
 void wsp_hal_set_valves(uint8_t bits);
+
+/* The valve pulses of the command just set (called right after every
+ * wsp_hal_set_valves): pulse_ms[b] is 0 when bogie b's solenoids stay as set until the
+ * next wsp_hal_set_valves (the whole tick), else the ms its fill or release lasts from
+ * the command taking effect, after which the board's output stage puts bogie b to hold
+ * (NO = 1, NC = 0) until the next wsp_hal_set_valves. Never nonzero for a bogie that
+ * holds; always 0 with the fail-safe 0 (wsp_board_safe_state). The same pulses as
+ * ValveCommand's PulseN (in its steps, WSP_PULSE_STEP_MS); on the HIL bench the plant's
+ * valve driver ends them from the frame. */
+void wsp_hal_valve_pulses(const uint8_t pulse_ms[WSP_N_BOGIES]);
 
 /* Monotonic time in microseconds since an arbitrary origin; never goes backwards,
  * wraps only after 2^64 us. Used by the glue for the realtime schedule (absolute

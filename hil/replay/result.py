@@ -6,7 +6,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
-from can_dbc import N_BOGIES
+from can_dbc import N_BOGIES, pulse_step_ms, valve_pulse_raw
 
 MODE_NAMES = {(0, 0): "fill", (1, 0): "hold", (1, 1): "release", (0, 1): "vent (both open)"}
 """A bogie's (NO, NC) solenoid pair, named."""
@@ -29,15 +29,22 @@ class TickInputs(NamedTuple):
 
 
 def valve_modes(bits: int) -> dict[str, Any]:
-    """Packed NO1 NC1 NO2 NC2 NO3 NC3 (bit 0 = NO1, `can_dbc.BoardFrames`) as per-bogie
-    fields."""
+    """A valve word (NO1 NC1 NO2 NC2 NO3 NC3 from bit 0, then the PulseN raw values;
+    `can_dbc.BoardFrames`) as per-bogie fields; ``pulse_ms`` 0 = the whole tick."""
     no = [(bits >> (2 * b)) & 1 for b in range(N_BOGIES)]
     nc = [(bits >> (2 * b + 1)) & 1 for b in range(N_BOGIES)]
+    step = pulse_step_ms()
     return {
         "NO": no,
         "NC": nc,
         "mode": [MODE_NAMES[(no[b], nc[b])] for b in range(N_BOGIES)],
+        "pulse_ms": [valve_pulse_raw(bits, b) * step for b in range(N_BOGIES)],
     }
+
+
+def valve_bogie_differs(a: int, b_word: int, b: int) -> bool:
+    """Bogie b's solenoids or pulse differ between two valve words."""
+    return ((a ^ b_word) >> (2 * b)) & 3 != 0 or valve_pulse_raw(a, b) != valve_pulse_raw(b_word, b)
 
 
 @dataclass

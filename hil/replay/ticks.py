@@ -12,7 +12,13 @@ from can_dbc.codec import COUNTER_MODULO
 from firmware.board import Board
 from firmware.diagnostics import learned_flags
 from hil.replay.frames import EncoderEvent, Layout
-from hil.replay.result import Divergence, ReplayResult, TickInputs, valve_modes
+from hil.replay.result import (
+    Divergence,
+    ReplayResult,
+    TickInputs,
+    valve_bogie_differs,
+    valve_modes,
+)
 from hil.trace import RawFrame
 
 _new = tuple.__new__
@@ -68,7 +74,7 @@ def run_tick(board: Board, lay: Layout, enc: Encoding, fed: Sequence[EncoderEven
     out = board.tick()
     frames = lay.board
     if enc.drives_valves:
-        bits = frames.valve_bits(out.no_cmd, out.nc_cmd)
+        bits = frames.valve_bits(out.no_cmd, out.nc_cmd, out.pulse_ms)
         modes: Sequence[int] = out.bogie_state
     else:
         bits = 0
@@ -142,7 +148,7 @@ class Comparison:
         rec = self.lay.board.read_valves(data)
         res.compared += 1
         if rec.bits != got.bits:
-            diff = [b + 1 for b in range(N_BOGIES) if (rec.bits ^ got.bits) >> (2 * b) & 3]
+            diff = [b + 1 for b in range(N_BOGIES) if valve_bogie_differs(rec.bits, got.bits, b)]
             res.diverge(
                 Divergence(
                     "valves",

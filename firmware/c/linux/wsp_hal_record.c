@@ -13,6 +13,7 @@
 static wsp_frame_t sent[REC_MAX];
 static unsigned n_sent;
 static uint8_t valves;
+static uint8_t pulses[WSP_N_BOGIES];
 static uint64_t now_us;
 static int send_result;
 static wsp_board_t board;
@@ -30,6 +31,11 @@ void wsp_hal_set_valves(uint8_t bits)
     valves = bits;
 }
 
+void wsp_hal_valve_pulses(const uint8_t pulse_ms[WSP_N_BOGIES])
+{
+    memcpy(pulses, pulse_ms, sizeof pulses);
+}
+
 uint64_t wsp_hal_monotonic_us(void)
 {
     return now_us;
@@ -37,13 +43,21 @@ uint64_t wsp_hal_monotonic_us(void)
 
 /* --- the test's handles --- */
 
+/* The board on these constants (a calibration's, firmware.c_core.consts_of). */
+void wsp_rec_init_consts(const wsp_core_consts_t *cal, uint8_t controller)
+{
+    wsp_board_init(&board, cal, controller);
+    n_sent = 0;
+    valves = 0xFFu;
+    memset(pulses, 0xFF, sizeof pulses);
+    send_result = 0;
+}
+
+/* The board on the default calibration. */
 void wsp_rec_init(uint8_t controller)
 {
     static const wsp_core_consts_t cal = WSP_CALIBRATION_CONSTS;
-    wsp_board_init(&board, &cal, controller);
-    n_sent = 0;
-    valves = 0xFFu;
-    send_result = 0;
+    wsp_rec_init_consts(&cal, controller);
 }
 
 wsp_board_t *wsp_rec_board(void)
@@ -63,6 +77,12 @@ unsigned wsp_rec_take(wsp_frame_t *out, unsigned max)
 uint8_t wsp_rec_valves(void)
 {
     return valves;
+}
+
+/* Bogie b's pulse in ms last set (wsp_hal_valve_pulses; 0xFF before any). */
+uint8_t wsp_rec_pulse_ms(unsigned b)
+{
+    return b < WSP_N_BOGIES ? pulses[b] : 0xFFu;
 }
 
 void wsp_rec_set_time_us(uint64_t t)

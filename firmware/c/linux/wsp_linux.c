@@ -63,6 +63,7 @@ static int receive_failed;
 static int can_fd = -1;
 static char last_error[256];
 static uint8_t valves_now;
+static uint8_t pulses_now[WSP_N_BOGIES];
 
 static wsp_board_t board;
 static uint32_t fault_log_tick[WSP_FAULT_LOG_MAX];
@@ -182,6 +183,12 @@ int wsp_hal_send(const wsp_frame_t *f)
 void wsp_hal_set_valves(uint8_t bits)
 {
     valves_now = bits; /* on the bench the plant's drivers read ValveCommand */
+}
+
+void wsp_hal_valve_pulses(const uint8_t pulse_ms[WSP_N_BOGIES])
+{
+    /* on the bench the plant's valve driver ends them (ValveCommand's PulseN) */
+    memcpy(pulses_now, pulse_ms, sizeof pulses_now);
 }
 
 uint64_t wsp_hal_monotonic_us(void)

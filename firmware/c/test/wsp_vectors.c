@@ -14,7 +14,7 @@
  *
  * The format is tests/vectors/README.md: '#' header lines, then one tick a line, each
  * field as a decimal and a 0x-hex token (both are parsed and must agree), a lone '|'
- * between the 25 input and the 24 output fields.  Each file's core is initialised from
+ * between the 25 input and the 27 output fields.  Each file's core is initialised from
  * the calibration table (wsp_vector_cals.h) entry named in its first line, and the same
  * binary runs on the host and, through semihosting, on the Cortex-M4.
  */
@@ -27,7 +27,7 @@
 #include "wsp_vector_cals.h"
 
 #define N_IN 25
-#define N_OUT 24
+#define N_OUT 27
 #define N_FIELDS (N_IN + N_OUT)
 #define LINE_MAX_CHARS 4096
 #define MAGIC "# wsp-core-vectors 1: "
@@ -37,6 +37,7 @@ static const char *const OUT_NAMES[N_OUT] = {
     "wheel_speed0", "wheel_speed1", "wheel_speed2", "wheel_speed3", "wheel_speed4",
     "wheel_speed5", "creep0", "creep1", "creep2", "creep3", "creep4", "creep5",
     "bogie_state0", "bogie_state1", "bogie_state2", "faults", "tick",
+    "pulse0", "pulse1", "pulse2",
 };
 
 /* 1 for the int32 output fields (v_est, wheel_speed, creep), else unsigned. */
@@ -50,7 +51,7 @@ static wsp_core_state_t state;
 static wsp_core_consts_t forced;
 static int run_adaptive; /* --run-adaptive: force the adaptive logic, compare nothing */
 
-/* Parse the 49 fields of one tick line into vals; 0 on success, else -1. */
+/* Parse the 52 fields of one tick line into vals; 0 on success, else -1. */
 static int parse_tick(char *p, int64_t vals[N_FIELDS])
 {
     int i;
@@ -116,6 +117,7 @@ static void outputs_of(const wsp_core_outputs_t *out, int64_t got[N_OUT])
         got[i] = out->no_cmd[i];
         got[3 + i] = out->nc_cmd[i];
         got[19 + i] = out->bogie_state[i];
+        got[24 + i] = out->pulse_ms[i];
     }
     got[6] = out->v_est;
     for (i = 0; i < WSP_N_WHEELSETS; i++) {
@@ -187,7 +189,7 @@ static int run_file(const char *path)
             continue;
         }
         if (parse_tick(line, vals) != 0 || vals[0] != (int64_t)ticks) {
-            printf("error: %s:%ld: not a tick line of 99 tokens with k = %lu\n", path, lineno,
+            printf("error: %s:%ld: not a tick line of 105 tokens with k = %lu\n", path, lineno,
                    (unsigned long)ticks);
             fclose(f);
             return 2;
