@@ -233,6 +233,23 @@ def speed_of(
     return v * (1.0 - slip)
 
 
+def driven_encoders(
+    v0: float, a: float, slides: list[tuple[int, int, int, float]], n: int
+) -> list[EncoderSim]:
+    """The six encoders driven through ``n`` + 1 ticks of ``speed_of`` (each with its
+    own clock offset, count offset and phase)."""
+    encs = [
+        EncoderSim(
+            R_CAL, PPR, clock_offset_us=131_071 * j, count_offset=700 * j, phase=0.13 * j, v0=v0
+        )
+        for j in range(6)
+    ]
+    for k in range(1, n + 2):
+        for j in range(6):
+            encs[j].drive_to(k * TICK, speed_of(k, v0, a, slides, j))
+    return encs
+
+
 Q16_MPS = 2.0**-16
 """One least significant bit of the core's speeds (Q16.16 m/s)."""
 
@@ -256,15 +273,7 @@ def test_fixed_point_decisions_follow_the_float_reference(run: Run) -> None:
     cal = adaptive_cal(safety_timer_s=20.0, no_recovery_time_s=20.0, zero_time_s=20.0)
     st = init(cal, debug=True)
     ref = FloatAdaptive((R_CAL,) * 6, PPR, params_of(cal))
-    encs = [
-        EncoderSim(
-            R_CAL, PPR, clock_offset_us=131_071 * j, count_offset=700 * j, phase=0.13 * j, v0=v0
-        )
-        for j in range(6)
-    ]
-    for k in range(1, n + 2):
-        for j in range(6):
-            encs[j].drive_to(k * TICK, speed_of(k, v0, a, slides, j))
+    encs = driven_encoders(v0, a, slides, n)
     inp, out = CoreInputs(), CoreOutputs()
     compared = 0
     for k in range(n):

@@ -256,8 +256,8 @@ def _adaptive_pulsed_run(seed: int) -> tuple[int, int, bool]:
     triangular slides; lost readings) under the adaptive logic with pulses, the fixed
     core beside FloatAdaptive.  Returns (ticks compared, bogie ticks with a pulse,
     whether the bogie states parted before the end)."""
-    from float_reference import EncoderSim, FloatAdaptive
-    from test_core_adaptive import PPR, R_CAL, adaptive_cal, params_of, speed_of
+    from float_reference import FloatAdaptive
+    from test_core_adaptive import PPR, R_CAL, adaptive_cal, driven_encoders, params_of
 
     r = random.Random(seed)
     n = r.randint(60, 160)
@@ -277,14 +277,7 @@ def _adaptive_pulsed_run(seed: int) -> tuple[int, int, bool]:
     )
     st = init(cal, debug=True)
     ref = FloatAdaptive((R_CAL,) * 6, PPR, params_of(cal))
-    encs = [
-        EncoderSim(R_CAL, PPR, clock_offset_us=131_071 * j, count_offset=700 * j,
-                   phase=0.13 * j, v0=v0)
-        for j in range(6)
-    ]  # fmt: skip
-    for k in range(1, n + 2):
-        for j in range(6):
-            encs[j].drive_to(k * TICK, speed_of(k, v0, a, slides, j))
+    encs = driven_encoders(v0, a, slides, n)
     inp, out = CoreInputs(), CoreOutputs()
     compared = pulsed = 0
     for k in range(n):
