@@ -88,6 +88,7 @@ class HandRun:
             no, nc = self.applied(k)
             if k not in self.silent_fw:
                 valves = {f"N{c}{b + 1}": v[b] for c, v in (("O", no), ("C", nc)) for b in range(3)}
+                valves |= {f"Pulse{b + 1}": 0 for b in range(3)}
                 faults = self.status_faults.get(k, NOT_READY if k == 0 else 0)
                 for name, sig in (
                     ("ValveCommand", {**valves, "Tick": k}),

@@ -185,10 +185,10 @@ def test_a_valve_pulse_is_one_the_valve_command_carries(
     tmp_path: Path, key: str, value: int, ok: bool
 ) -> None:
     text = DEFAULT_PATH.read_text()
-    line = f"{key} = 0"
+    line = f"\n{key} = 0\n"  # the key's own line, not a comment naming it
     assert line in text
     p = tmp_path / "pulse.toml"
-    p.write_text(text.replace(line, f"{key} = {value}", 1))
+    p.write_text(text.replace(line, f"\n{key} = {value}\n", 1))
     if ok:
         assert getattr(load_calibration(p), key) == value
         return
@@ -203,8 +203,8 @@ def test_a_pulse_as_long_as_the_tick_is_refused(tmp_path: Path) -> None:
     p = tmp_path / "short_tick.toml"
     # A 20 ms tick: a 30 ms pulse would outlast it.
     p.write_text(
-        text.replace("tick_period_s = 0.1", "tick_period_s = 0.02", 1).replace(
-            "step_pulse_ms = 0", "step_pulse_ms = 30", 1
+        text.replace("\ntick_period_s = 0.1", "\ntick_period_s = 0.02", 1).replace(
+            "\nstep_pulse_ms = 0\n", "\nstep_pulse_ms = 30\n", 1
         )
     )
     with pytest.raises(CalibrationError) as info:

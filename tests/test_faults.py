@@ -114,7 +114,7 @@ def _sync(codec: Codec, k: int) -> can.Message:
     return codec.make_message("Sync", {"Tick": k, "SimTime": k * 100})
 
 
-VALVES = {f"N{c}{b}": 0 for c in "OC" for b in (1, 2, 3)}
+VALVES = {f"N{c}{b}": 0 for c in "OC" for b in (1, 2, 3)} | {f"Pulse{b}": 0 for b in (1, 2, 3)}
 
 
 def _enc(codec: Codec, j: int = 0, counter: int = 0) -> can.Message:
@@ -226,7 +226,7 @@ def test_valve_drivers_fall_back_within_two_ticks_of_the_last_command() -> None:
         if p.n % node.n_tick == 0 and p.n < 200:
             node._accept([1, 1, 1], [1, 1, 1])
         node._advance()
-        if p.n <= 200 + node.n_latency:
+        if p.n <= 200 + node.driver.n_latency:
             continue
         if p.n - 190 > 20:  # last command at n = 190: 0.2 s (2 ticks) later, fill
             assert p.w_no == [0, 0, 0] and p.w_nc == [0, 0, 0], p.n

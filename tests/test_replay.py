@@ -20,6 +20,8 @@ from hil.replay import replay_file
 from hil.trace import FLAG_EXTENDED, RawFrame, TraceError, read_raw
 
 DATA = Path(__file__).resolve().parent / "data"
+NO_PULSES = {"Pulse1": 0, "Pulse2": 0, "Pulse3": 0}
+"""ValveCommand's pulses of a board that does not pulse (every command lasts the tick)."""
 REGENERATE = (
     "the firmware core no longer reproduces the reference trace {name}. If the "
     "controller was changed on purpose, regenerate the traces with "
@@ -170,7 +172,7 @@ def _hand_trace(codec: Codec, ticks: int, valves: dict[int, int] | None = None) 
         no1 = (valves or {}).get(k, 0)
         vc = codec.encode(
             "ValveCommand",
-            {"NO1": no1, "NC1": 0, "NO2": 0, "NC2": 0, "NO3": 0, "NC3": 0, "Tick": k},
+            {"NO1": no1, "NC1": 0, "NO2": 0, "NC2": 0, "NO3": 0, "NC3": 0, "Tick": k} | NO_PULSES,
             k % 16,
             scaling=False,
         )
@@ -178,7 +180,7 @@ def _hand_trace(codec: Codec, ticks: int, valves: dict[int, int] | None = None) 
         t += 0.1
     vc = codec.encode(
         "ValveCommand",
-        {"NO1": 0, "NC1": 0, "NO2": 0, "NC2": 0, "NO3": 0, "NC3": 0, "Tick": ticks},
+        {"NO1": 0, "NC1": 0, "NO2": 0, "NC2": 0, "NO3": 0, "NC3": 0, "Tick": ticks} | NO_PULSES,
         ticks % 16,
         scaling=False,
     )
