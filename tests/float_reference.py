@@ -421,7 +421,8 @@ class FloatAdaptive(FloatCore):
         at_full = 0
         for b in range(3):
             if not self.mod[b]:
-                self._near(self.p_est[b], full_end, self.PRESS_EPS)
+                if any(self.mod):  # the count decides the bound only while one modulates
+                    self._near(self.p_est[b], full_end, self.PRESS_EPS)
                 at_full += self.p_est[b] >= full_end
         a_min = p.a_min_modulating_mps2 if any(self.mod) and at_full < 2 else p.a_min_mps2
         if ranked:
@@ -607,10 +608,15 @@ class FloatAdaptive(FloatCore):
                 (rel[j], -slide_dv / 2, de),
                 (rel[j], reacc_dv, de),
                 (creep[j], self.DEEP_SLIDE, ce),
-                (dv[j], 0.0, de),
-                (rel[j], 0.0, de),
             ):
                 self._near(x, lim_x, eps)
+            # The signs of dv (recovery, rising) and of rel (easing) decide only for a
+            # wheel re-accelerating past reacc_dv, or one over the limit: elsewhere a
+            # wheel rolling with the wagon has both at about 0 on every tick.
+            if rel[j] > reacc_dv - de:
+                self._near(dv[j], 0.0, de)
+            if creep[j] > lim - ce or rel[j] < -slide_dv + de:
+                self._near(rel[j], 0.0, de)
         sliding = [j for j in wheels if rel[j] < -slide_dv and creep[j] > gate]
         # Deep in a slide, re-acceleration against v_est is recovery only while the
         # wheel's own speed rises (a locked wheel's stays at about 0 as v_est falls).

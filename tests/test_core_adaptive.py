@@ -293,7 +293,9 @@ def test_fixed_point_decisions_follow_the_float_reference(run: Run) -> None:
         assert list(out.bogie_state) == f.modes, (k, list(out.bogie_state), f.modes)
         compared += 1
     assert st.width_violations == 0
-    assert compared >= 1
+    # At least the 3 s of coasting before the brake: nothing there lies near a
+    # threshold that decides (the float reference checks only those that do).
+    assert compared >= 30
 
 
 # --- closed loop ----------------------------------------------------------------------------------
