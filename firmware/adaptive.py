@@ -555,7 +555,8 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     # each spaced less than the one before while none causes a runaway.
     slip = st.p_slip[b]
     aim = slip - slip * st.reapply_gap // Q16_ONE  # int64 product, both >= 0
-    rise = pulse_share(st, press_step(st.fill_step, b, p, st.p_seg), st.quick_pulse)
+    tick_rise = press_step(st.fill_step, b, p, st.p_seg)
+    rise = pulse_share(st, tick_rise, step_pulse(st, p, tick_rise, st.quick_pulse))
     quick = 1 if p + rise <= aim or st.rail_back[b] != 0 else 0
     hold = st.reapply_hold if quick != 0 else st.hold_len[b]
     # The lowest creep of the wagon's wheelsets (>= 0): what they all show is v_est's
@@ -571,9 +572,9 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     room = 1 if quick != 0 or cmax - low < st.target[b] >> 1 else 0
     if st.step_count[b] >= hold and room != 0:
         st.step_count[b] = 0
-        st.pulse[b] = st.quick_pulse
+        st.pulse[b] = step_pulse(st, p, tick_rise, st.quick_pulse)
         if quick == 0:
-            st.pulse[b] = st.step_pulse
+            st.pulse[b] = step_pulse(st, p, tick_rise, st.step_pulse)
             h = st.hold_len[b] >> 1
             if h < st.reapply_hold:
                 h = st.reapply_hold
@@ -663,6 +664,17 @@ def press_step(table: list[int], b: int, p: int, seg: int) -> int:
     i = b * PRESS_POINTS + k
     lo = table[i]
     return lo + div_trunc((table[i + 1] - lo) * (p - k * seg), seg)
+
+
+def step_pulse(st: CoreState, p: int, tick_rise: int, pulse: int) -> int:
+    """The pulse of a re-application step from pressure ``p`` (Q16 bar gauge, >= 0)
+    whose whole fill tick would add ``tick_rise`` (Q16 bar): ``pulse`` (ms) where that
+    is more than ``pulse_above`` of ``p`` (a tick's step is large against the pressure
+    the rail takes: low rail), else 0, the whole tick (near the full application a
+    tick is a small step, and pulsing would only slow the re-application)."""
+    if pulse == 0 or tick_rise * Q16_ONE <= p * st.pulse_above:  # int64, both >= 0
+        return 0
+    return pulse
 
 
 def pulse_share(st: CoreState, step: int, pulse: int) -> int:

@@ -155,6 +155,9 @@ class Calibration:
     """ms, the same for a quick re-application step."""
     break_pulse_ms: int = 0
     """ms, the same for the fill that ends a hold at its limit before the safety timer."""
+    pulse_above_pct: float = 0.0
+    """%, a re-application step is pulsed only where a whole fill tick would raise the
+    cylinder pressure by more than this share of it (0: wherever its pulse is set)."""
     anticipate_release_ticks: int = 2
     """ticks of release of every other bogie still at the full application when one
     runs away from it: the rail that stopped one bogie's wheels lies ahead of the
@@ -227,6 +230,7 @@ _OPTIONAL: tuple[tuple[str, str, str, float, float, str], ...] = (
     ("adaptive", "step_pulse_ms", "int", 0, 250, "a pulse in ms, e.g. 30 (0: a whole tick)"),
     ("adaptive", "quick_pulse_ms", "int", 0, 250, "a pulse in ms, e.g. 30 (0: a whole tick)"),
     ("adaptive", "break_pulse_ms", "int", 0, 250, "a pulse in ms, e.g. 30 (0: a whole tick)"),
+    ("adaptive", "pulse_above_pct", "float", 0.0, 100.0, "a percentage, e.g. 10.0"),
     ("adaptive", "cylinder_full_bar_g", "float", 0.5, 10.0, "a gauge pressure in bar, e.g. 3.6"),
     ("adaptive", "cylinder_volume_l", "floats", 1.0, 100.0, "three volumes in litres, e.g. 16.0"),
     ("adaptive", "no_valve_conductance_dm3_s_bar", "float", 0.5, 100.0, "dm^3/(s bar), e.g. 10.0"),

@@ -180,6 +180,7 @@ def _init_adaptive(st: CoreState, cal: Calibration) -> None:
     st.step_pulse = cal.step_pulse_ms
     st.quick_pulse = cal.quick_pulse_ms
     st.break_pulse = cal.break_pulse_ms
+    st.pulse_above = to_fixed(cal.pulse_above_pct / 100.0, q)
     _init_pressure_model(st, cal)
     j = 0
     while j < N_WHEELSETS:

@@ -290,6 +290,7 @@ ADAPTIVE_CONSTANTS = (
     "step_pulse",
     "quick_pulse",
     "break_pulse",
+    "pulse_above",
     "p_full",
     "p_seg",
     "p_end",
@@ -358,6 +359,8 @@ class CoreState(CoreVars):
       quick_pulse     uint8  ms of a quick re-application step's fill (0: a whole tick)
       break_pulse     uint8  ms of the fill that ends a hold at its limit (0: a whole
                              tick)
+      pulse_above     int32  Q16 fraction: a step is pulsed only where a whole fill
+                             tick would add more than this share of the pressure
       p_full          int32  Q16 bar gauge, the full application (model source)
       p_seg           int32  Q16 bar, p_full / PRESS_SEGS (table spacing, > 0)
       p_end           int32  Q16 bar gauge, p_est at or above which modulation ends
@@ -431,6 +434,7 @@ class CoreState(CoreVars):
         self.step_pulse: int = 0
         self.quick_pulse: int = 0
         self.break_pulse: int = 0
+        self.pulse_above: int = 0
         self.p_full: int = 0
         self.p_seg: int = 1
         self.p_end: int = 0

@@ -282,6 +282,7 @@ class AdaptiveParams:
     step_pulse_ms: int = 0
     quick_pulse_ms: int = 0
     break_pulse_ms: int = 0
+    pulse_above_pct: float = 0.0
     a_min_modulating_mps2: float = -0.8
     cylinder_full_bar_g: float = 3.6
     cylinder_volume_l: tuple[float, ...] = (16.0, 13.0, 16.0)
@@ -533,6 +534,15 @@ class FloatAdaptive(FloatCore):
         cap = min(255, max(near, 2 * (safety_ticks - 5) // 3))
         return min(cap, 2 * max(near, self.near_hold[b]))
 
+    def _step_pulse(self, pe: float, tick_rise: float, pulse_ms: int) -> int:
+        """A re-application step's pulse: pulse_ms where a whole fill tick adds more than
+        pulse_above_pct of the pressure pe, else 0 (the whole tick)."""
+        if pulse_ms == 0:
+            return 0
+        share = pe * self.p.pulse_above_pct / 100.0
+        self._near(tick_rise, share, self.PRESS_EPS)
+        return pulse_ms if tick_rise > share else 0
+
     def _share(self, pulse_ms: int) -> float:
         """The part of a tick's pressure change a pulse of ``pulse_ms`` gives (0 ms,
         or as long as the tick: all of it)."""
@@ -682,7 +692,8 @@ class FloatAdaptive(FloatCore):
             self.target[b] = min(p.creep_target_max_pct / 100.0, self.target[b] + rise)
         aim = self.p_slip[b] * (1.0 - p.reapply_gap_pct / 100.0)
         # the pressure a quick step (its pulse) would give
-        nxt = pe + self._share(p.quick_pulse_ms) * m.step_of(m.fill[b], pe)
+        tick_rise = m.step_of(m.fill[b], pe)
+        nxt = pe + self._share(self._step_pulse(pe, tick_rise, p.quick_pulse_ms)) * tick_rise
         self._near(nxt, aim, self.PRESS_EPS)
         quick = nxt <= aim or self.rail_back[b]
         hold = p.reapply_hold_ticks if quick else self.hold_len[b]
@@ -691,7 +702,8 @@ class FloatAdaptive(FloatCore):
         room = quick or cmax - low < self.target[b] / 2
         if self.steps[b] >= hold and room:
             self.steps[b] = 0
-            self.pulse[b] = p.quick_pulse_ms if quick else p.step_pulse_ms
+            pulse = p.quick_pulse_ms if quick else p.step_pulse_ms
+            self.pulse[b] = self._step_pulse(pe, tick_rise, pulse)
             if not quick:
                 self.hold_len[b] = max(p.reapply_hold_ticks, self.hold_len[b] // 2)
             return BOGIE_FILL

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -185,10 +186,10 @@ def test_a_valve_pulse_is_one_the_valve_command_carries(
     tmp_path: Path, key: str, value: int, ok: bool
 ) -> None:
     text = DEFAULT_PATH.read_text()
-    line = f"\n{key} = 0\n"  # the key's own line, not a comment naming it
-    assert line in text
+    line = re.compile(rf"^{key} = .*$", re.MULTILINE)  # the key's own line, not a comment
+    assert line.search(text)
     p = tmp_path / "pulse.toml"
-    p.write_text(text.replace(line, f"\n{key} = {value}\n", 1))
+    p.write_text(line.sub(f"{key} = {value}", text, count=1))
     if ok:
         assert getattr(load_calibration(p), key) == value
         return
@@ -203,8 +204,12 @@ def test_a_pulse_as_long_as_the_tick_is_refused(tmp_path: Path) -> None:
     p = tmp_path / "short_tick.toml"
     # A 20 ms tick: a 30 ms pulse would outlast it.
     p.write_text(
-        text.replace("\ntick_period_s = 0.1", "\ntick_period_s = 0.02", 1).replace(
-            "\nstep_pulse_ms = 0\n", "\nstep_pulse_ms = 30\n", 1
+        re.sub(
+            r"^step_pulse_ms = .*$",
+            "step_pulse_ms = 30",
+            text.replace("\ntick_period_s = 0.1", "\ntick_period_s = 0.02", 1),
+            count=1,
+            flags=re.MULTILINE,
         )
     )
     with pytest.raises(CalibrationError) as info:

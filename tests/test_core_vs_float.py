@@ -274,6 +274,7 @@ def _adaptive_pulsed_run(seed: int) -> tuple[int, int, bool]:
         step_pulse_ms=30,
         quick_pulse_ms=20,
         break_pulse_ms=30,
+        pulse_above_pct=[0.0, 8.0, 30.0][seed % 3],
     )
     st = init(cal, debug=True)
     ref = FloatAdaptive((R_CAL,) * 6, PPR, params_of(cal))
@@ -309,5 +310,6 @@ def test_adaptive_valve_pulses_follow_the_float_reference() -> None:
         pulsed += p
         parted += gone
     assert compared > 3000
-    assert pulsed > 500  # the pulsed steps and breaks were exercised
+    assert pulsed > 200  # the pulsed steps and breaks were exercised (a third of the runs
+    # pulse only where a tick adds more than 30 % of the pressure)
     assert parted <= runs // 10

@@ -66,6 +66,7 @@ def test_sweep_ranks_combinations_and_writes_the_best(sweep_out) -> None:
         air = [float(r["air_consumed_nl"]) - float(off[r["case"]]["air_consumed_nl"]) for r in g]
         feasible = all(float(r["locked_time_s"]) == 0 for r in g) and max(ratios) <= 1.0
         feasible = feasible and all(r["stopped"] == "true" for r in g)
+        feasible = feasible and all(float(r["min_aux_reservoir_bar"]) >= 3.0 for r in g)
         return {
             "feasible": feasible,
             "key": (statistics.median(util), min(util), -statistics.median(air)),
@@ -100,6 +101,44 @@ def test_sweep_ranks_combinations_and_writes_the_best(sweep_out) -> None:
             if f"{section}.{key}" not in best["values"]:
                 assert written[section][key] == value, (section, key)
     assert cal.reference_rank == default.reference_rank
+
+
+def _row(case: str, controller: str, calibration: str, **figures: object) -> dict[str, object]:
+    row: dict[str, object] = {
+        "case": case,
+        "controller": controller,
+        "calibration": calibration,
+        "stopped": True,
+        "stopping_distance_m": 100.0,
+        "adhesion_utilisation": 0.95,
+        "locked_time_s": 0.0,
+        "air_consumed_nl": 200.0,
+        "min_aux_reservoir_bar": 4.0,
+    }
+    return row | figures
+
+
+def test_a_reservoir_below_3_bar_gauge_is_a_violation_of_its_own() -> None:
+    """Hand-made rows: A has the higher median utilisation and one run whose auxiliary
+    reservoir ends at 2.9 bar gauge; B none. B meets the constraints and ranks first;
+    C, whose two runs are both low and one also longer than WSP-off, has 3 violations."""
+    from hil.matrix.sweep import Combination, rank
+
+    combos = [Combination(x, (("adaptive.k", i),), {}) for i, x in enumerate("ABC")]
+    rows = [_row(c, "off", "", stopping_distance_m=120.0, air_consumed_nl=150.0) for c in "xy"]
+    rows += [
+        _row("x", "adaptive", "A", adhesion_utilisation=0.99, min_aux_reservoir_bar=2.9),
+        _row("y", "adaptive", "A", adhesion_utilisation=0.99),
+        _row("x", "adaptive", "B", adhesion_utilisation=0.96, min_aux_reservoir_bar=3.0),
+        _row("y", "adaptive", "B", adhesion_utilisation=0.96),
+        _row("x", "adaptive", "C", min_aux_reservoir_bar=1.0, stopping_distance_m=121.0),
+        _row("y", "adaptive", "C", min_aux_reservoir_bar=2.0),
+    ]
+    ranked = rank(rows, "adaptive", combos, n_cases=2)
+    assert [e["calibration"] for e in ranked] == ["B", "A", "C"]
+    assert [e["runs_aux_below_min"] for e in ranked] == [0, 1, 2]
+    assert [e["violations"] for e in ranked] == [0, 1, 3]
+    assert [e["feasible"] for e in ranked] == [True, False, False]
 
 
 @pytest.mark.parametrize(

@@ -75,6 +75,7 @@ def test_valve_pulses_on_the_virtual_bus_match_in_process_sim(buses) -> None:  #
         step_pulse_ms=30,
         quick_pulse_ms=20,
         break_pulse_ms=30,
+        pulse_above_pct=0.0,
     )
     node, _ = _lockstep(buses, sc, Board(cal), "adaptive")
     ctl = core_controller("adaptive", sc, cal)
@@ -91,7 +92,8 @@ def test_valve_pulses_on_the_virtual_bus_match_in_process_sim(buses) -> None:  #
     assert node.plant.stopped
     assert node.plant.distance_since_brake == ref.series.stopping_distance_m
     assert node.plant.valve_cycles == ref.plant.valve_cycles
-    unpulsed = run(params, sc, core_controller("adaptive", sc))
+    whole = dataclasses.replace(cal, step_pulse_ms=0, quick_pulse_ms=0, break_pulse_ms=0)
+    unpulsed = run(params, sc, core_controller("adaptive", sc, whole))
     assert unpulsed.plant.valve_cycles != ref.plant.valve_cycles
 
 

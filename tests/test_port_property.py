@@ -288,6 +288,7 @@ def test_the_drawn_runs_reach_the_cores_branches() -> None:
                 step_pulse_ms=30 if i % 4 >= 2 else 0,
                 quick_pulse_ms=20 if i % 4 >= 2 else 0,
                 break_pulse_ms=30 if i % 4 >= 2 else 0,
+                pulse_above_pct=[0.0, 8.0, 30.0][i % 3],
             )
             factors = ((1 << 24) + 10**7,) * 6 if i % 5 == 0 else None  # out of band
             tamper = [0.0, 0.02][(i // 2) % 2] if coast else [0.0, 0.1, 0.5][(i // 6) % 3]

@@ -292,6 +292,7 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     int32_t low;
     int32_t p;
     int32_t rise;
+    int32_t tick_rise;
     int64_t slip;
     int64_t aim;
     int32_t gate; /* the creep a runaway must also show (adaptive.modulate) */
@@ -413,7 +414,8 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
      * each spaced less than the one before while none causes a runaway. */
     slip = v->p_slip[b];
     aim = slip - slip * c->reapply_gap / WSP_Q16_ONE; /* both >= 0 */
-    rise = wsp_pulse_share(st, wsp_press_step(c->fill_step, b, p, c->p_seg), c->quick_pulse);
+    tick_rise = wsp_press_step(c->fill_step, b, p, c->p_seg);
+    rise = wsp_pulse_share(st, tick_rise, wsp_step_pulse(st, p, tick_rise, c->quick_pulse));
     quick = ((int64_t)p + rise <= aim || v->rail_back[b] != 0) ? 1u : 0u;
     hold = quick != 0u ? c->reapply_hold : v->hold_len[b];
     /* The lowest creep of the wagon's wheelsets (>= 0): what they all show is v_est's
@@ -430,10 +432,10 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     room = (quick != 0u || (int64_t)cmax - low < wsp_floor_shr(v->target[b], 1)) ? 1u : 0u;
     if (v->step_count[b] >= hold && room != 0u) {
         v->step_count[b] = 0;
-        v->pulse[b] = c->quick_pulse;
+        v->pulse[b] = (uint8_t)wsp_step_pulse(st, p, tick_rise, c->quick_pulse);
         if (quick == 0u) {
             uint32_t h = (uint32_t)v->hold_len[b] >> 1;
-            v->pulse[b] = c->step_pulse;
+            v->pulse[b] = (uint8_t)wsp_step_pulse(st, p, tick_rise, c->step_pulse);
             if (h < c->reapply_hold) {
                 h = c->reapply_hold;
             }
@@ -528,6 +530,15 @@ int32_t wsp_press_step(const int32_t *table, int b, int32_t p, int32_t seg)
     lo = table[i];
     /* C's / truncates toward zero, as fixed.div_trunc */
     return (int32_t)(lo + ((int64_t)table[i + 1] - lo) * ((int64_t)p - (int64_t)k * seg) / seg);
+}
+
+uint32_t wsp_step_pulse(const wsp_core_state_t *st, int32_t p, int32_t tick_rise, uint32_t pulse)
+{
+    /* both >= 0 */
+    if (pulse == 0u || (int64_t)tick_rise * WSP_Q16_ONE <= (int64_t)p * st->c.pulse_above) {
+        return 0u;
+    }
+    return pulse;
 }
 
 int32_t wsp_pulse_share(const wsp_core_state_t *st, int32_t step, uint32_t pulse)

@@ -48,6 +48,11 @@ int32_t wsp_recovery_creep(const wsp_core_state_t *st, int j, int32_t c, int32_t
  * (fill_step or vent_step, spacing seg > 0). */
 int32_t wsp_press_step(const int32_t *table, int b, int32_t p, int32_t seg);
 
+/* The pulse of a re-application step from p (Q16 bar gauge, >= 0) whose whole fill tick
+ * adds tick_rise (Q16 bar): pulse where that is more than pulse_above of p, else 0, the
+ * whole tick (adaptive.step_pulse). */
+uint32_t wsp_step_pulse(const wsp_core_state_t *st, int32_t p, int32_t tick_rise, uint32_t pulse);
+
 /* The part of a tick's pressure step (Q16 bar, >= 0) that a pulse of `pulse` ms gives
  * (0, or at least the tick: the whole step); linear in the pulse (adaptive.pulse_share). */
 int32_t wsp_pulse_share(const wsp_core_state_t *st, int32_t step, uint32_t pulse);

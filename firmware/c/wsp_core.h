@@ -164,6 +164,7 @@ typedef struct wsp_core_consts {
     uint8_t step_pulse;  /* ms of a slow re-application step's fill (0: a whole tick) */
     uint8_t quick_pulse; /* ms of a quick re-application step's fill (0: a whole tick) */
     uint8_t break_pulse; /* ms of the fill that ends a hold at its limit (0: a whole tick) */
+    int32_t pulse_above; /* Q16: a step is pulsed only where a tick adds more of the pressure */
     int32_t p_full;      /* Q16 bar gauge */
     int32_t p_seg;       /* Q16 bar, > 0 */
     int32_t p_end;       /* Q16 bar gauge */

@@ -8,10 +8,13 @@ firmware.calibration.calibration_from_mapping (types, ranges, consistency) befor
 anything runs.
 
 Ranking: a combination meets the hard constraints when every run of it stopped, no
-run had any locked time, and no run stopped longer than WSP-off on its case (ratio
-above 1 + tolerance). Those are ranked by median adhesion utilisation (higher
-first), then the lowest utilisation (higher first), then the median air consumed
-above WSP-off (lower first); the rest follow, fewest violations first.
+run had any locked time, no run stopped longer than WSP-off on its case (ratio
+above 1 + tolerance), and no run's auxiliary reservoir fell below the acceptance's
+3.0 bar gauge (hil.matrix.acceptance.AUX_MIN_BAR_G). Those are ranked by median
+adhesion utilisation (higher first), then the lowest utilisation (higher first), then
+the median air consumed above WSP-off (lower first); the rest follow, fewest
+violations (runs failing a constraint, counted once per constraint) first, then by
+the same figures.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from firmware.calibration import DEFAULT_PATH, calibration_from_mapping
+from hil.matrix.acceptance import AUX_MIN_BAR_G
 from hil.matrix.axes import fmt_number
 from hil.matrix.errors import MatrixError
 from hil.matrix.runner import ControllerRun
@@ -130,7 +134,12 @@ def rank(
         not_stopped = sum(1 for r in g if not r["stopped"])
         locked = sum(1 for r in g if r["locked_time_s"] > 0)
         longer = sum(1 for x in ratios if x > 1.0 + tolerance)
-        violations = not_stopped + locked + longer
+        low_aux = sum(
+            1
+            for r in g
+            if r["min_aux_reservoir_bar"] is not None and r["min_aux_reservoir_bar"] < AUX_MIN_BAR_G
+        )
+        violations = not_stopped + locked + longer + low_aux
         entry: dict[str, Any] = {
             "calibration": c.label,
             "values": dict(c.values),
@@ -138,6 +147,7 @@ def rank(
             "runs_not_stopped": not_stopped,
             "runs_locked": locked,
             "runs_longer_than_off": longer,
+            "runs_aux_below_min": low_aux,
             "worst_distance_ratio_to_off": max(ratios) if ratios else None,
             "utilisation_median": median_or_none(util),
             "utilisation_min": min(util) if util else None,
@@ -168,7 +178,8 @@ def best_calibration_text(best: Combination, entry: dict[str, Any], matrix: str)
         f"median adhesion utilisation {entry['utilisation_median']}, lowest "
         f"{entry['utilisation_min']}, median air above WSP-off {entry['air_above_off_nl_median']}"
         " NL;",
-        "no locked time and never longer than WSP-off on any case of that matrix.",
+        "no locked time, never longer than WSP-off and no auxiliary reservoir below",
+        f"{AUX_MIN_BAR_G} bar gauge on any case of that matrix.",
         "Every other value is the base calibration's; see firmware/calibration/default.toml",
         "for their sources.",
     ]
@@ -181,6 +192,7 @@ def format_markdown(ranked: Sequence[dict[str, Any]], matrix: str, controller: s
         ("runs", "runs"),
         ("runs_locked", "locked"),
         ("runs_longer_than_off", "longer than off"),
+        ("runs_aux_below_min", f"aux < {AUX_MIN_BAR_G:g} bar g"),
         ("runs_not_stopped", "not stopped"),
         ("worst_distance_ratio_to_off", "worst dist / off"),
         ("utilisation_median", "util median"),
