@@ -572,9 +572,9 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     room = 1 if quick != 0 or cmax - low < st.target[b] >> 1 else 0
     if st.step_count[b] >= hold and room != 0:
         st.step_count[b] = 0
-        st.pulse[b] = step_pulse(st, p, tick_rise, st.quick_pulse)
+        pulse = st.quick_pulse if quick != 0 else st.step_pulse
+        st.pulse[b] = step_pulse(st, p, tick_rise, pulse)
         if quick == 0:
-            st.pulse[b] = step_pulse(st, p, tick_rise, st.step_pulse)
             h = st.hold_len[b] >> 1
             if h < st.reapply_hold:
                 h = st.reapply_hold

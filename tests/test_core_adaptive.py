@@ -250,6 +250,17 @@ def driven_encoders(
     return encs
 
 
+def feed_tick(
+    encs: list[EncoderSim], inp: CoreInputs, lost: list[tuple[int, int, int]], k: int
+) -> None:
+    """Tick k's latched readings into ``inp``, the lost ones (wheelset, start tick,
+    length) marked invalid."""
+    latch_into(encs, inp, [0.097 + k * TICK] * 6)
+    for w, start, length in lost:
+        if start <= k < start + length:
+            inp.valid[w] = 0
+
+
 Q16_MPS = 2.0**-16
 """One least significant bit of the core's speeds (Q16.16 m/s)."""
 
@@ -277,10 +288,7 @@ def test_fixed_point_decisions_follow_the_float_reference(run: Run) -> None:
     inp, out = CoreInputs(), CoreOutputs()
     compared = 0
     for k in range(n):
-        latch_into(encs, inp, [0.097 + k * TICK] * 6)
-        for w, start, length in lost:
-            if start <= k < start + length:
-                inp.valid[w] = 0
+        feed_tick(encs, inp, lost, k)
         step(st, inp, out)
         f = ref.step(inp.pulse_count, inp.edge_time_us, inp.sample_time_us, inp.valid)
         assert abs(out.v_est / 65536.0 - f.v_est) < 2e-3, k

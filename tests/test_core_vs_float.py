@@ -257,7 +257,14 @@ def _adaptive_pulsed_run(seed: int) -> tuple[int, int, bool]:
     core beside FloatAdaptive.  Returns (ticks compared, bogie ticks with a pulse,
     whether the bogie states parted before the end)."""
     from float_reference import FloatAdaptive
-    from test_core_adaptive import PPR, R_CAL, adaptive_cal, driven_encoders, params_of
+    from test_core_adaptive import (
+        PPR,
+        R_CAL,
+        adaptive_cal,
+        driven_encoders,
+        feed_tick,
+        params_of,
+    )
 
     r = random.Random(seed)
     n = r.randint(60, 160)
@@ -282,10 +289,7 @@ def _adaptive_pulsed_run(seed: int) -> tuple[int, int, bool]:
     inp, out = CoreInputs(), CoreOutputs()
     compared = pulsed = 0
     for k in range(n):
-        latch_into(encs, inp, [0.097 + k * TICK] * 6)
-        for w, start, length in lost:
-            if start <= k < start + length:
-                inp.valid[w] = 0
+        feed_tick(encs, inp, lost, k)
         step(st, inp, out)
         f = ref.step(inp.pulse_count, inp.edge_time_us, inp.sample_time_us, inp.valid)
         if out.faults & (WHEEL_FAULTY_MASK | SAFETY_TIMER):

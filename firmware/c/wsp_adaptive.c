@@ -432,10 +432,10 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     room = (quick != 0u || (int64_t)cmax - low < wsp_floor_shr(v->target[b], 1)) ? 1u : 0u;
     if (v->step_count[b] >= hold && room != 0u) {
         v->step_count[b] = 0;
-        v->pulse[b] = (uint8_t)wsp_step_pulse(st, p, tick_rise, c->quick_pulse);
+        uint32_t pulse = quick != 0u ? c->quick_pulse : c->step_pulse;
+        v->pulse[b] = (uint8_t)wsp_step_pulse(st, p, tick_rise, pulse);
         if (quick == 0u) {
             uint32_t h = (uint32_t)v->hold_len[b] >> 1;
-            v->pulse[b] = (uint8_t)wsp_step_pulse(st, p, tick_rise, c->step_pulse);
             if (h < c->reapply_hold) {
                 h = c->reapply_hold;
             }
