@@ -29,7 +29,7 @@ import can  # noqa: E402
 from hil.player import Player, PlayFrame, timing_summary  # noqa: E402
 
 ENCODERS = [0x101 + j for j in range(6)]
-TRUTH = [0x600, 0x601, 0x602, 0x603, 0x604]
+TRUTH = [0x600, 0x601, 0x602, 0x603, 0x604, 0x606]
 
 
 def synthetic(minutes: float) -> list[PlayFrame]:

@@ -8,6 +8,7 @@ fails if the file is out of date.
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -64,9 +65,23 @@ def render(codec: Codec | None = None) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Write ``golden_frames.txt`` (or the path given as the only argument)."""
-    args = sys.argv[1:] if argv is None else argv
-    path = Path(args[0]) if args else GOLDEN_PATH
-    path.write_text(render(), encoding="ascii")
+    ap = argparse.ArgumentParser(
+        prog="python -m can_dbc.golden",
+        description="Write the golden frames of can_dbc/wsp.dbc.",
+    )
+    ap.add_argument(
+        "path",
+        nargs="?",
+        type=Path,
+        default=GOLDEN_PATH,
+        help=f"where to write them (default: {GOLDEN_PATH.name} beside the DBC)",
+    )
+    path = ap.parse_args(argv).path
+    try:
+        path.write_text(render(), encoding="ascii")
+    except OSError as exc:
+        print(f"python -m can_dbc.golden: cannot write {path}: {exc.strerror}", file=sys.stderr)
+        return 2
     print(f"wrote {path}")
     return 0
 

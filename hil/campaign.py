@@ -7,13 +7,16 @@ it, both read from the two recorded buses (`hil.fault_evidence`), whether the sa
 state was reached, the stopping distance against the WSP `off` and the fault-free
 runs of the same controller on the same scenario (in-process `wsp sim`, which
 lockstep HIL reproduces exactly), the longest uninterrupted time any valve pair spent
-out of fill (applied valves, from the plant's truth frames), and whether the
+out of fill (applied valves, as the plant counts them at its integration step and
+reports them in PlantTruthValves), and whether the
 processes stayed up. Each run starts with the firmware's NVM missing (its own run
 folder): factors of 1, the unlearned case, as a board braking right after power-up.
 
 Criteria (a run passes when all hold; ``CRITERIA`` says what each rests on):
 - distance: stopping distance <= 1.05 x the distance with the WSP off;
-- safety_timer: no valve pair out of fill longer than the safety timer (+0.1 s sampling);
+- safety_timer: no valve pair out of fill longer than the safety timer + one tick (the
+  plant holds the last valid command until the next one or its fallback, so a lost
+  command that would have filled stretches the hold by a tick);
 - detection: a reaction within 2 ticks of the onset, where the fault is visible on the
   bus (a delay in lockstep and a wrong wheel radius are not: the table says so);
 - processes: firmware (or its restart), plant and gateway ended with status 0;
@@ -213,7 +216,8 @@ CRITERIA = {
     "(PlantTruthStop on the plant's bus; off: in-process `wsp sim`, which lockstep HIL "
     "reproduces exactly)",
     "safety_timer": "no valve pair out of fill longer than the safety timer "
-    "({timer} s + 0.1 s sampling), from the applied valves in the plant's truth frames",
+    "({timer} s + one 0.1 s tick: a lost command stretches a hold by a tick), from the "
+    "plant's count of its applied valves (PlantTruthValves)",
     "detection": "reacted within {ticks} ticks of the onset where the fault is visible: onset "
     "and reaction read from trace.log and trace_fw.log (hil.fault_evidence)",
     "processes": "firmware (its restart after a kill), plant and gateway exited with status 0",
@@ -235,7 +239,10 @@ def judge(spec: str, run_dir: Path, metrics: dict[str, Any], base: Baseline) -> 
         tr = read_trace(trace_path)
         if tr.has_truth:
             s = tr.series()
-            out_of_fill = longest_out_of_fill_s(s.no_cmd, s.nc_cmd, s.t)
+            if tr.longest_out_of_fill_s is not None:
+                out_of_fill = [round(x, 3) for x in tr.longest_out_of_fill_s]
+            else:  # a trace from a plant without PlantTruthValves: the sampled bits
+                out_of_fill = longest_out_of_fill_s(s.no_cmd, s.nc_cmd, s.t)
             end_in_fill = bool(not s.no_cmd[-1].any() and not s.nc_cmd[-1].any())
     dist = metrics.get("stopping_distance_m")
     if dist is not None and not math.isfinite(dist):
@@ -249,7 +256,7 @@ def judge(spec: str, run_dir: Path, metrics: dict[str, Any], base: Baseline) -> 
         stayed_up = stayed_up and len(metrics.get("firmware_exits", [])) >= 2
     criteria = {
         "distance": dist is not None and dist <= DISTANCE_LIMIT * base.off_m,
-        "safety_timer": max(out_of_fill) <= safety_s + 0.1 + 1e-9,
+        "safety_timer": max(out_of_fill) <= safety_s + TICK_S + 1e-9,
         "detection": det.ok,
         "processes": bool(stayed_up),
         "safe_state": bool(end_in_fill and metrics.get("stopped") is True),

@@ -309,6 +309,8 @@ class TraceRun:
     status: list[StatusFrame] = field(default_factory=list)
     diagnostics: list[DiagFrame] = field(default_factory=list)
     sync_times: list[tuple[float, int, int]] = field(default_factory=list)  # (ts, tick, ms)
+    longest_out_of_fill_s: tuple[float, ...] | None = None
+    """Per bogie, from the last PlantTruthValves frame (None: the trace has none)."""
     first_timestamp: float = math.nan
     last_timestamp: float = math.nan
 
@@ -443,6 +445,10 @@ def read_trace(path: str | Path, codec: Codec | None = None) -> TraceRun:
         elif name == "Sync":
             run.syncs += 1
             run.sync_times.append((ts, int(sig["Tick"]), int(sig["SimTime"])))
+        elif name == "PlantTruthValves":
+            run.longest_out_of_fill_s = tuple(
+                float(sig[f"LongestOutOfFill{b + 1}"]) for b in range(N_BOGIES)
+            )
         elif name == "PlantTruthStop":
             run.stop = {k: float(v) for k, v in sig.items()}
     return run

@@ -166,6 +166,11 @@ class Plant:
         self.d_no = [0.0] * N_BOGIES
         self.d_nc = [0.0] * N_BOGIES
         self.valve_cycles = [0] * N_BOGIES  # fill -> not-fill transitions commanded
+        # Uninterrupted time each bogie's solenoids have been out of fill (NO or NC
+        # energised), and the longest such stretch of the run [s], counted per step h:
+        # the safety timer's truth, to the step (a pulse shorter than a tick included).
+        self.out_of_fill_s = [0.0] * N_BOGIES
+        self.longest_out_of_fill_s = [0.0] * N_BOGIES
         vno, vnc = params.wsp_valve.no, params.wsp_valve.nc
         self.k_no = 1.0 - math.exp(-self.h / vno.time_constant_s)
         self.k_nc = 1.0 - math.exp(-self.h / vnc.time_constant_s)
@@ -471,6 +476,13 @@ class Plant:
         h = self.h
         if self.n == self.n_brake:
             self.x_brake = self.x
+        for b in range(N_BOGIES):
+            if self.w_no[b] or self.w_nc[b]:
+                run = self.out_of_fill_s[b] = self.out_of_fill_s[b] + h
+                if run > self.longest_out_of_fill_s[b]:
+                    self.longest_out_of_fill_s[b] = run
+            else:
+                self.out_of_fill_s[b] = 0.0
         self._step_pneumatics()
         if self.ideal:
             total = self._wheel_forces_ideal()

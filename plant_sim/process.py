@@ -159,6 +159,13 @@ class PlantNode:
             res[f"AppliedNO{b + 1}"] = p.w_no[b]
             res[f"AppliedNC{b + 1}"] = p.w_nc[b]
         self._send("PlantTruthReservoir", res)
+        self._send(
+            "PlantTruthValves",
+            {
+                f"LongestOutOfFill{b + 1}": _clamp(p.longest_out_of_fill_s[b], 0.0, 655.35)
+                for b in range(N_BOGIES)
+            },
+        )
         wheel = [_clamp(w * r, 0.0, 65.535) for w, r in zip(p.omega, p.radius, strict=True)]
         self._send("PlantTruthWheels1", {f"WheelSpeed{j + 1}": wheel[j] for j in range(4)})
         self._send("PlantTruthWheels2", {f"WheelSpeed{j + 1}": wheel[j] for j in (4, 5)})

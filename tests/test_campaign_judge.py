@@ -50,6 +50,9 @@ class HandRun:
     frozen_wheel: tuple[int, int] | None = None  # (wheelset, from tick): latch frozen
     silent_fw: range = range(0)  # ticks the firmware sends nothing (killed)
     stopped: bool = True
+    # PlantTruthValves' longest stretches out of fill per bogie at tick k [s] (None:
+    # a plant that sends no such frame; the judge falls back on the sampled bits)
+    longest: Callable[[int], tuple[float, float, float]] | None = None
     plant: list[str] = field(default_factory=list)
     fw: list[str] = field(default_factory=list)
 
@@ -111,6 +114,9 @@ class HandRun:
                 ("PlantTruthReservoir", reservoir),
                 ("PlantTruthWheels1", {f"WheelSpeed{j + 1}": 20_000 for j in range(4)}),
                 ("PlantTruthWheels2", {"WheelSpeed5": 20_000, "WheelSpeed6": 20_000}),
+                *(() if self.longest is None else (("PlantTruthValves", {
+                    f"LongestOutOfFill{b + 1}": round(x * 100)
+                    for b, x in enumerate(self.longest(k))}),)),
             ):  # fmt: skip
                 m = pc.make_message(name, sig, scaling=False)
                 self.plant.append(self._line(ts + 0.03, "vcan0", m.arbitration_id, bytes(m.data)))
@@ -202,6 +208,31 @@ def test_valves_out_of_fill_for_the_safety_timer_pass(tmp_path: Path) -> None:
     run.applied = lambda k: HOLD_BOGIE_2 if 10 <= k < 10 + n else FILL
     r = row(tmp_path, "loss:p=0.1", run)
     assert r["longest_out_of_fill_s"][1] == pytest.approx(SAFETY_S) and r["passed"], r
+
+
+def test_the_plants_own_count_out_of_fill_wins_over_the_sampled_bits(tmp_path: Path) -> None:
+    # Every 0.1 s sample shows bogie 2 held for safety_timer + 1 s, but the plant saw
+    # it fill between samples (pulses shorter than the truth period): its own count
+    # says the longest stretch was 0.3 s, and that is what the judge takes.
+    n = round((SAFETY_S + 1.0) / 0.1)
+    run = loss_run(reaction_tick=20)
+    run.applied = lambda k: HOLD_BOGIE_2 if 10 <= k < 10 + n else FILL
+    run.longest = lambda k: (0.0, 0.3 if k >= 13 else 0.0, 0.0)
+    r = row(tmp_path, "loss:p=0.1", run)
+    assert r["longest_out_of_fill_s"] == [0.0, 0.3, 0.0] and r["passed"], r
+
+
+@pytest.mark.parametrize("over_s, ok", [(0.1, True), (0.2, False)])
+def test_the_plants_count_is_held_to_the_safety_timer_and_one_tick(
+    tmp_path: Path, over_s: float, ok: bool
+) -> None:
+    # Samples show fill throughout; the plant counted a stretch of timer + over_s on
+    # bogie 3 (a lost command stretches a hold by one 0.1 s tick: allowed, two not).
+    run = loss_run(reaction_tick=20)
+    run.longest = lambda k: (0.0, 0.0, SAFETY_S + over_s if k >= 70 else 1.0)
+    r = row(tmp_path, "loss:p=0.1", run)
+    assert r["longest_out_of_fill_s"][2] == pytest.approx(SAFETY_S + over_s)
+    assert r["failed"] == ([] if ok else ["safety_timer"]), r
 
 
 @pytest.mark.parametrize("ratio, ok", [(1.04, True), (1.06, False)])

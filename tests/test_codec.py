@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import can
 import numpy as np
 import pytest
@@ -152,6 +154,11 @@ TYPICAL = {
         "WheelSpeed4": 65.535,
     },
     "PlantTruthWheels2": {"WheelSpeed5": 0.001, "WheelSpeed6": 30.0},
+    "PlantTruthValves": {
+        "LongestOutOfFill1": 4.9,
+        "LongestOutOfFill2": 0.0,
+        "LongestOutOfFill3": 655.35,
+    },
     "PlantTruthStop": {"StopDistance": 812.345, "StopTime": 1048.575, "BrakeTime": 987.654},
 }
 
@@ -470,6 +477,21 @@ def test_codec_and_checker_together_over_a_stream() -> None:
 
 def test_golden_frames_file_is_up_to_date() -> None:
     assert GOLDEN_PATH.read_text(encoding="ascii") == render()
+
+
+def test_golden_frames_command_writes_where_told_and_says_why_it_cannot(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from can_dbc.golden import main
+
+    out = tmp_path / "g.txt"
+    assert main([str(out)]) == 0 and out.read_text(encoding="ascii") == render()
+    assert main([str(tmp_path / "no-such-dir" / "g.txt")]) == 2
+    err = capsys.readouterr().err
+    assert "cannot write" in err and "no-such-dir" in err and "Traceback" not in err
+    with pytest.raises(SystemExit) as exc:  # --help prints usage; it writes no file
+        main(["--help"])
+    assert exc.value.code == 0 and not (Path.cwd() / "--help").exists()
 
 
 def test_golden_frames_decode() -> None:

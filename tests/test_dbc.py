@@ -31,6 +31,7 @@ EXPECTED_MESSAGES = {
     "PlantTruthWheels1": (0x603, 8, "PLANT", 10),
     "PlantTruthWheels2": (0x604, 4, "PLANT", 10),
     "PlantTruthStop": (0x605, 8, "PLANT", None),
+    "PlantTruthValves": (0x606, 6, "PLANT", 10),
 }
 PROTECTED = {"ValveCommand", *(f"EncoderReading{n}" for n in range(1, 7))}
 TRUTH = [name for name in EXPECTED_MESSAGES if name.startswith("PlantTruth")]

@@ -147,7 +147,7 @@ def test_a_run_folder_gives_its_scenario(tmp_path: Path, capsys) -> None:
 
 
 def test_controller_frames_alone(tmp_path: Path) -> None:
-    frames = [f for f in read_raw(REALTIME) if not 0x600 <= f[1] <= 0x605]
+    frames = [f for f in read_raw(REALTIME) if not 0x600 <= f[1] <= 0x606]
     path = tmp_path / "board.log"
     with open(path, "w") as f:
         for ts, aid, data, _fl, _ch, _w in frames:

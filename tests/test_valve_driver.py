@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from plant_sim.params import N_BOGIES, load_params
 from plant_sim.plant import BAR, Plant
 from plant_sim.scenario import load_scenario
@@ -88,3 +90,27 @@ def test_a_30_ms_fill_pulse_gives_three_tenths_of_a_fill_tick() -> None:
     pulse = _cylinder_rise(30)
     assert tick > 0.1  # a fill tick fills
     assert 0.27 < pulse / tick < 0.34
+
+
+def test_the_plant_counts_time_out_of_fill_to_its_step() -> None:
+    # All three bogies hold from t = 0. At 2.0 s bogie 1 gets a 20 ms fill pulse,
+    # bogie 2 a whole-tick fill, bogie 3 nothing; all hold again until 5.0 s, then
+    # fill. Longest stretches out of fill: bogie 1 max(2.0, 5.0 - 2.02) = 2.98 s,
+    # bogie 2 max(2.0, 5.0 - 2.1) = 2.9 s, bogie 3 5.0 s.
+    sc = load_scenario("paper-degraded-loaded")
+    plant = Plant(load_params("loaded"), sc)
+    d = ValveDriver(plant.h, 0.0)
+    n_tick = round(0.1 / plant.h)
+    for k in range(60):
+        n = k * n_tick
+        if k == 20:
+            d.command(n, [0, 0, 1], [0, 0, 0], [20, 0, 0])
+        elif k < 50:
+            d.command(n, *HOLD_ALL)
+        else:
+            d.command(n, [0] * N_BOGIES, [0] * N_BOGIES)
+        for _ in range(n_tick):
+            d.apply_due(plant)
+            plant.step()
+    assert plant.longest_out_of_fill_s == pytest.approx([2.98, 2.9, 5.0], abs=1e-9)
+    assert plant.out_of_fill_s == [0.0, 0.0, 0.0]  # in fill at the end
