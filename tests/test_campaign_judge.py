@@ -193,7 +193,7 @@ def test_a_clean_run_passes_every_criterion(tmp_path: Path) -> None:
 
 def test_valves_out_of_fill_longer_than_the_safety_timer_fail(tmp_path: Path) -> None:
     # Bogie 2 held (NO energised) from tick 10 for safety_timer + 1 s: 60 samples of
-    # 0.1 s = 6.0 s with a 5 s timer, against 5.1 s allowed with the sampling margin.
+    # 0.1 s = 6.0 s with a 5 s timer, against 5.1 s allowed (the timer and one tick).
     n = round((SAFETY_S + 1.0) / 0.1)
     run = loss_run(reaction_tick=20)
     run.applied = lambda k: HOLD_BOGIE_2 if 10 <= k < 10 + n else FILL

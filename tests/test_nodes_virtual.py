@@ -92,6 +92,17 @@ def test_valve_pulses_on_the_virtual_bus_match_in_process_sim(buses) -> None:  #
     assert node.plant.stopped
     assert node.plant.distance_since_brake == ref.series.stopping_distance_m
     assert node.plant.valve_cycles == ref.plant.valve_cycles
+    # The plant's own count out of fill, and what its last PlantTruthValves says of it
+    longest = node.plant.longest_out_of_fill_s
+    assert longest == ref.plant.longest_out_of_fill_s and max(longest) > 0.5
+    codec, last = Codec(), None
+    while (msg := buses[2].recv(timeout=0.2)) is not None:
+        if msg.arbitration_id == codec.frame_id("PlantTruthValves"):
+            last = msg
+    assert last is not None
+    _, sig = codec.decode_message(last)
+    sent = [sig[f"LongestOutOfFill{b + 1}"] for b in range(3)]
+    assert sent == pytest.approx(longest, abs=0.006)  # 0.01 s per count
     whole = dataclasses.replace(cal, step_pulse_ms=0, quick_pulse_ms=0, break_pulse_ms=0)
     unpulsed = run(params, sc, core_controller("adaptive", sc, whole))
     assert unpulsed.plant.valve_cycles != ref.plant.valve_cycles
