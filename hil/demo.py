@@ -83,7 +83,7 @@ def run_offline(out: Path) -> dict[str, dict[str, object]]:
     return results
 
 
-HIL_OPTIONS = ["--tick-latches-only", "--truth-period", "0.1"]
+HIL_OPTIONS = ["--tick-latches-only"]
 
 
 def run_hil_all(out: Path) -> dict[str, dict[str, object]]:
