@@ -76,6 +76,26 @@ def _controller_times(run: TraceRun, stamps: list[float]) -> np.ndarray:
     return ts - run.first_timestamp
 
 
+def thinned_truth_note(run: TraceRun, truth_t: np.ndarray) -> str | None:
+    """What the truth frames cannot see, when they are further apart than the shortest
+    valve pulse the trace's ValveCommands carry: the applied valves are sampled once a
+    frame, so a fill or release shorter than the period can fall between two frames
+    and is missing from valve_cycles and time_out_of_fill_s."""
+    pulses = [p for vc in run.valve_commands for p in vc.pulse_ms if p > 0]
+    if not pulses or len(truth_t) < 2:
+        return None
+    period_ms = int(round(float(np.median(np.diff(truth_t))) * 1000.0))
+    shortest = min(pulses)
+    if shortest >= period_ms:
+        return None
+    return (
+        f"truth frames every {period_ms} ms, valve pulses down to {shortest} ms: "
+        f"valve_cycles and time_out_of_fill_s sample the applied valves every "
+        f"{period_ms} ms and miss a pulse that falls between two frames (record "
+        "every plant step: wsp hil without --truth-period)"
+    )
+
+
 def controller_metrics(run: TraceRun, notes: list[str]) -> tuple[dict[str, Any], dict[str, Any]]:
     """Metrics from WspStatus, WspCreep and ValveCommand alone; and the series to plot."""
     vcs = [vc for vc in run.valve_commands]
@@ -193,6 +213,9 @@ def make_report(
             metrics["adhesion_utilisation"] = None
         if not series.stopped:
             notes.append("no PlantTruthStop frame: the wagon did not stop in this trace")
+        thinned = thinned_truth_note(run, series.t)
+        if thinned is not None:
+            notes.append(thinned)
         metrics["source"] = "plant truth frames"
         if plots:
             written = _truth_plots(series, params, out_dir / "plots", label, notes)

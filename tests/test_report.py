@@ -191,3 +191,58 @@ def test_pulsed_fills_count_as_cycles_and_time_out_of_fill() -> None:
     m, _ = controller_metrics(run, [])
     assert m["valve_cycles"] == [1, 3, 0]
     assert m["time_out_of_fill_s"] == [0.17, 0.26, 0.0]
+
+
+def _pulsed_trace(tmp_path: Path, truth_period_s: float) -> Path:
+    """A lockstep run of the adaptive firmware with 30 ms fill pulses against the plant
+    node on python-can's virtual bus, the bus recorded as a candump -L log."""
+    import dataclasses
+    import threading
+
+    from firmware.board import Board
+    from firmware.process import FirmwareNode
+    from hil.paper_controller import calibration_for
+    from plant_sim.params import load_params
+    from plant_sim.plant import Plant
+    from plant_sim.process import PlantNode
+    from plant_sim.scenario import load_scenario
+
+    sc = load_scenario("degraded-loaded-40")
+    cal = dataclasses.replace(
+        calibration_for(sc, controller="adaptive"),
+        step_pulse_ms=30,
+        break_pulse_ms=30,
+        pulse_above_pct=0.0,  # every step pulsed
+    )
+    channel = f"wsp-report-{truth_period_s}"
+    fw_bus, plant_bus, rec = (can.Bus(interface="virtual", channel=channel) for _ in range(3))
+    try:
+        fw = FirmwareNode(fw_bus, Board(cal), "adaptive")
+        thread = threading.Thread(target=fw.run_lockstep, daemon=True)
+        thread.start()
+        node = PlantNode(plant_bus, Plant(load_params(sc.wagon), sc), truth_period_s=truth_period_s)
+        node.run_lockstep()
+        node.publish_stop()
+        fw.stop = True
+        thread.join(5)
+        assert not thread.is_alive() and node.plant.stopped
+        path = tmp_path / f"pulsed-{truth_period_s}.log"
+        with open(path, "w") as f:
+            while (msg := rec.recv(timeout=0.2)) is not None:
+                f.write(f"({msg.timestamp:.6f}) vcan0 {msg.arbitration_id:03X}#{msg.data.hex()}\n")
+    finally:
+        for b in (fw_bus, plant_bus, rec):
+            b.shutdown()
+    return path
+
+
+def test_a_report_says_when_its_truth_frames_are_too_far_apart_for_the_pulses(
+    tmp_path: Path,
+) -> None:
+    # 10 Hz truth against 30 ms pulses: the note; truth at every 10 ms step: none.
+    thin, _ = make_report(_pulsed_trace(tmp_path, 0.1), out=tmp_path / "thin", plots=False)
+    full, _ = make_report(_pulsed_trace(tmp_path, 0.01), out=tmp_path / "full", plots=False)
+    assert [n for n in thin["notes"] if "truth frames every 100 ms" in n and "30 ms" in n]
+    assert not [n for n in full["notes"] if "truth frames every" in n]
+    # what the thinned truth misses: fills between two frames
+    assert sum(thin["valve_cycles"]) < sum(full["valve_cycles"])
