@@ -166,11 +166,12 @@ class Plant:
         self.d_no = [0.0] * N_BOGIES
         self.d_nc = [0.0] * N_BOGIES
         self.valve_cycles = [0] * N_BOGIES  # fill -> not-fill transitions commanded
-        # Uninterrupted time each bogie's solenoids have been out of fill (NO or NC
-        # energised), and the longest such stretch of the run [s], counted per step h:
-        # the safety timer's truth, to the step (a pulse shorter than a tick included).
-        self.out_of_fill_s = [0.0] * N_BOGIES
-        self.longest_out_of_fill_s = [0.0] * N_BOGIES
+        # Per bogie, the step from which its solenoids have been out of fill (NO or NC
+        # energised; None: in fill), and the longest such stretch that has ended, in
+        # steps: the safety timer's truth, to the step (out_of_fill_s and
+        # longest_out_of_fill_s; a pulse shorter than a tick included).
+        self._out_since: list[int | None] = [None] * N_BOGIES
+        self._longest_steps = [0] * N_BOGIES
         vno, vnc = params.wsp_valve.no, params.wsp_valve.nc
         self.k_no = 1.0 - math.exp(-self.h / vno.time_constant_s)
         self.k_nc = 1.0 - math.exp(-self.h / vnc.time_constant_s)
@@ -197,8 +198,13 @@ class Plant:
         """Apply a valve command now (1 = solenoid energised), per bogie."""
         for b in range(N_BOGIES):
             no, nc = 1 if no_cmd[b] else 0, 1 if nc_cmd[b] else 0
-            if (self.w_no[b], self.w_nc[b]) == (0, 0) and (no, nc) != (0, 0):
+            was_fill, fill = (self.w_no[b], self.w_nc[b]) == (0, 0), (no, nc) == (0, 0)
+            if was_fill and not fill:
                 self.valve_cycles[b] += 1
+                self._out_since[b] = self.n
+            elif fill and not was_fill:
+                self._longest_steps[b] = max(self._longest_steps[b], self._out_steps(b))
+                self._out_since[b] = None
             self.w_no[b] = no
             self.w_nc[b] = nc
 
@@ -206,6 +212,20 @@ class Plant:
     @property
     def done(self) -> bool:
         return self.stopped or self.n >= self.n_max
+
+    def _out_steps(self, b: int) -> int:
+        since = self._out_since[b]
+        return 0 if since is None else self.n - since
+
+    @property
+    def out_of_fill_s(self) -> list[float]:
+        """Per bogie, how long its solenoids have now been out of fill without a break [s]."""
+        return [self._out_steps(b) * self.h for b in range(N_BOGIES)]
+
+    @property
+    def longest_out_of_fill_s(self) -> list[float]:
+        """Per bogie, the longest stretch of the run so far out of fill [s]."""
+        return [max(self._longest_steps[b], self._out_steps(b)) * self.h for b in range(N_BOGIES)]
 
     def p_cyl_g(self, b: int) -> float:
         return self.m_cyl[b] * self.rt / self.v_cyl[b] - self.p_atm
@@ -476,13 +496,6 @@ class Plant:
         h = self.h
         if self.n == self.n_brake:
             self.x_brake = self.x
-        for b in range(N_BOGIES):
-            if self.w_no[b] or self.w_nc[b]:
-                run = self.out_of_fill_s[b] = self.out_of_fill_s[b] + h
-                if run > self.longest_out_of_fill_s[b]:
-                    self.longest_out_of_fill_s[b] = run
-            else:
-                self.out_of_fill_s[b] = 0.0
         self._step_pneumatics()
         if self.ideal:
             total = self._wheel_forces_ideal()

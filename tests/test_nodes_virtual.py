@@ -17,6 +17,7 @@ from pathlib import Path
 
 import can
 import pytest
+from virtual_lockstep import lockstep
 
 from can_dbc import Codec
 from firmware.board import Board
@@ -26,7 +27,7 @@ from hil.paper_controller import PaperController, calibration_for, core_controll
 from plant_sim.params import load_params
 from plant_sim.plant import Plant
 from plant_sim.process import PlantNode
-from plant_sim.scenario import Scenario, load_scenario
+from plant_sim.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -40,25 +41,10 @@ def buses(request: pytest.FixtureRequest):  # type: ignore[no-untyped-def]
         b.shutdown()
 
 
-def _lockstep(buses, sc: Scenario, board: Board, controller: str) -> tuple[PlantNode, FirmwareNode]:  # type: ignore[no-untyped-def]
-    """One lockstep run of the firmware node (in a thread) and the plant node on the
-    virtual bus; both ran clean (no missed command, nothing rejected)."""
-    fw = FirmwareNode(buses[0], board, controller)
-    thread = threading.Thread(target=fw.run_lockstep, daemon=True)
-    thread.start()
-    node = PlantNode(buses[1], Plant(load_params(sc.wagon), sc))
-    node.run_lockstep()
-    fw.stop = True
-    thread.join(5)
-    assert not thread.is_alive()
-    assert node.missed_commands == 0 and node.rejected == {} and fw.rejected == {}
-    return node, fw
-
-
 def test_lockstep_nodes_on_virtual_bus_match_in_process_sim(buses) -> None:  # type: ignore[no-untyped-def]
     sc = load_scenario("dry-loaded-30")
     params = load_params(sc.wagon)
-    node, fw = _lockstep(buses, sc, Board(calibration_for(sc)), "paper")
+    node, fw = lockstep(buses[0], buses[1], sc, Board(calibration_for(sc)), "paper")
     ref = run(params, sc, PaperController.from_scenario(sc))
     assert node.plant.stopped
     assert node.plant.distance_since_brake == ref.series.stopping_distance_m
@@ -77,7 +63,7 @@ def test_valve_pulses_on_the_virtual_bus_match_in_process_sim(buses) -> None:  #
         break_pulse_ms=30,
         pulse_above_pct=0.0,
     )
-    node, _ = _lockstep(buses, sc, Board(cal), "adaptive")
+    node, _ = lockstep(buses[0], buses[1], sc, Board(cal), "adaptive")
     ctl = core_controller("adaptive", sc, cal)
     pulses: list[int] = []
     tick = ctl.tick

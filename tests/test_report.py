@@ -197,14 +197,11 @@ def _pulsed_trace(tmp_path: Path, truth_period_s: float) -> Path:
     """A lockstep run of the adaptive firmware with 30 ms fill pulses against the plant
     node on python-can's virtual bus, the bus recorded as a candump -L log."""
     import dataclasses
-    import threading
+
+    from virtual_lockstep import lockstep
 
     from firmware.board import Board
-    from firmware.process import FirmwareNode
     from hil.paper_controller import calibration_for
-    from plant_sim.params import load_params
-    from plant_sim.plant import Plant
-    from plant_sim.process import PlantNode
     from plant_sim.scenario import load_scenario
 
     sc = load_scenario("degraded-loaded-40")
@@ -217,15 +214,8 @@ def _pulsed_trace(tmp_path: Path, truth_period_s: float) -> Path:
     channel = f"wsp-report-{truth_period_s}"
     fw_bus, plant_bus, rec = (can.Bus(interface="virtual", channel=channel) for _ in range(3))
     try:
-        fw = FirmwareNode(fw_bus, Board(cal), "adaptive")
-        thread = threading.Thread(target=fw.run_lockstep, daemon=True)
-        thread.start()
-        node = PlantNode(plant_bus, Plant(load_params(sc.wagon), sc), truth_period_s=truth_period_s)
-        node.run_lockstep()
-        node.publish_stop()
-        fw.stop = True
-        thread.join(5)
-        assert not thread.is_alive() and node.plant.stopped
+        node, _ = lockstep(fw_bus, plant_bus, sc, Board(cal), "adaptive", truth_period_s)
+        assert node.plant.stopped
         path = tmp_path / f"pulsed-{truth_period_s}.log"
         with open(path, "w") as f:
             while (msg := rec.recv(timeout=0.2)) is not None:
