@@ -166,15 +166,24 @@ class Simulation(NamedTuple):
 
 
 def simulate(
-    sc: Scenario, params: WagonParams, controller: str, calibration: str | None = None
+    sc: Scenario,
+    params: WagonParams,
+    controller: str,
+    calibration: str | None = None,
+    instance: ValveController | None = None,
+    plant_hook: Callable[[Plant], None] | None = None,
 ) -> Simulation:
-    """Run `controller` and the ideal reference; return the run and its metrics."""
+    """Run `controller` and the ideal reference; return the run and its metrics.
+
+    `instance` is the object to run as `controller` (e.g. a hil.tick_log.TickLog around
+    it); without one, make_controller builds it. `plant_hook` is passed to `run` for
+    the controller's run (not the ideal reference's)."""
     ideal = run(params, sc, None, ideal=True)
-    res = (
-        ideal
-        if controller == "ideal"
-        else run(params, sc, make_controller(controller, sc, calibration))
-    )
+    if controller == "ideal":
+        res = ideal
+    else:
+        ctl = instance if instance is not None else make_controller(controller, sc, calibration)
+        res = run(params, sc, ctl, plant_hook=plant_hook)
     metrics = compute_metrics(res.series, ideal.series.stopping_distance_m)
     metrics.update(run_description(sc, params, controller))
     return Simulation(res, metrics)

@@ -3,19 +3,30 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any
 
+from hil.errors import UserError
+from hil.matrix.build import case_scenario
+from hil.matrix.errors import MatrixError
 from hil.metrics import format_table
-from hil.offline import CONTROLLERS, CORE_CONTROLLERS, run, simulate
+from hil.offline import CONTROLLERS, CORE_CONTROLLERS, make_controller, run, simulate
+from hil.paper_controller import PaperController
+from hil.tick_log import TickLog
 from plant_sim.params import WagonParams, load_params
-from plant_sim.scenario import Scenario, load_scenario
+from plant_sim.scenario import Scenario, load_scenario, resolve_scenario_path
 
 
 def add_subparser(sub: Any) -> None:
     p = sub.add_parser("sim", help="run a scenario in-process (plant + controller)")
-    p.add_argument("--scenario", required=True, help="scenario name (plant_sim/scenarios) or path")
+    p.add_argument(
+        "--scenario",
+        required=True,
+        help="scenario name (plant_sim/scenarios) or path, or a matrix case MATRIX:CASE "
+        "(results.csv's scenario column, e.g. en15595-like:fc076fc33221)",
+    )
     p.add_argument("--controller", choices=CONTROLLERS, default="adaptive")
     p.add_argument("--params", help="wagon parameter file (default: the scenario's wagon)")
     p.add_argument("--json", type=Path, help="write the metrics JSON here")
@@ -23,6 +34,12 @@ def add_subparser(sub: Any) -> None:
     p.add_argument("--time-step", type=float, help="override run.time_step_s [s]")
     p.add_argument("--latency", type=float, help="override run.valve_latency_s [s]")
     p.add_argument("--flow-model", choices=("iso6358", "orifice"), help="valve flow law")
+    p.add_argument(
+        "--ticks",
+        type=Path,
+        help="write a CSV of every controller tick here: the core's readings, states and "
+        "(adaptive) pressure estimate beside the plant's truth (paper, adaptive only)",
+    )
     p.set_defaults(func=main)
 
 
@@ -34,6 +51,20 @@ def scenario_from_args(args: argparse.Namespace) -> tuple[Scenario, WagonParams]
         overrides["valve_latency_s"] = args.latency
     if getattr(args, "flow_model", None) is not None:
         overrides["flow_model"] = args.flow_model
+    if ":" in args.scenario and not resolve_scenario_path(args.scenario).exists():
+        try:
+            sc, params = case_scenario(args.scenario)
+        except MatrixError as exc:
+            raise UserError(
+                f"--scenario {args.scenario}: no scenario of that name or path, and as a "
+                f"matrix case: {exc}"
+            ) from None
+        if overrides:
+            settings: dict[str, Any] = dict(overrides)
+            sc = dataclasses.replace(sc, run=dataclasses.replace(sc.run, **settings))
+        if args.params:
+            params = load_params(args.params)
+        return sc, params
     sc = load_scenario(args.scenario, **overrides)
     params = load_params(args.params or sc.wagon)
     return sc, params
@@ -41,12 +72,27 @@ def scenario_from_args(args: argparse.Namespace) -> tuple[Scenario, WagonParams]
 
 def main(args: argparse.Namespace) -> int:
     sc, params = scenario_from_args(args)
-    res, metrics = simulate(sc, params, args.controller)
+    log = None
+    if args.ticks:
+        if args.controller not in CORE_CONTROLLERS:
+            raise UserError(
+                f"--ticks logs the firmware core's ticks; controller {args.controller!r} has "
+                f"none: use --controller {' or '.join(CORE_CONTROLLERS)}"
+            )
+        core = make_controller(args.controller, sc)
+        assert isinstance(core, PaperController)
+        log = TickLog(core)
+        res, metrics = simulate(sc, params, args.controller, instance=log, plant_hook=log.attach)
+    else:
+        res, metrics = simulate(sc, params, args.controller)
     print(f"scenario {sc.name}: {sc.description}")
     print(format_table({args.controller: metrics}))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(metrics, indent=2) + "\n")
+    if log is not None:
+        log.write_csv(args.ticks)
+        print(f"wrote {args.ticks} ({len(log.rows)} ticks)")
     if args.plots:
         from hil.plots import write_run_plots
 

@@ -21,6 +21,8 @@ from hil.matrix.axes import (
     payload_fraction,
 )
 from hil.matrix.cases import Case
+from hil.matrix.errors import MatrixError
+from hil.matrix.spec import load_matrix
 from plant_sim.params import N_WHEELSETS, WagonParams, load_params, params_at_payload
 from plant_sim.scenario import (
     Adhesion,
@@ -95,6 +97,26 @@ def build_case(case: Case, matrix_name: str) -> tuple[Scenario, WagonParams]:
         run=dataclasses.replace(RunSettings(), valve_latency_s=float(case.valve_latency_s)),
     )
     return scenario, params
+
+
+def case_scenario(ref: str) -> tuple[Scenario, WagonParams]:
+    """The scenario and wagon of one matrix case, named as results.csv's scenario
+    column names it: MATRIX:CASE, MATRIX a shipped matrix or a matrix file, CASE the
+    case id. Raises MatrixError naming what is wrong."""
+    matrix, sep, case_id = ref.rpartition(":")
+    if not sep or not matrix or not case_id:
+        raise MatrixError(
+            f"{ref!r}: a matrix case is MATRIX:CASE, e.g. en15595-like:fc076fc33221 "
+            "(results.csv's scenario column)"
+        )
+    spec = load_matrix(matrix)
+    for case in spec.all_cases():
+        if case.id == case_id:
+            return build_case(case, spec.name)
+    raise MatrixError(
+        f"{ref}: {case_id!r} is not a case of matrix {spec.source}; the ids are "
+        f"results.csv's case column, or: wsp matrix --matrix {matrix} --list-cases"
+    )
 
 
 def radii_text(radii: tuple[float, ...]) -> str:
