@@ -4,8 +4,11 @@ One CSV row per controller tick: what the core read and decided (v_est, creep pe
 wheelset, bogie state and pulse, fault bits; for the adaptive logic also its cylinder
 pressure estimate, the pressure of the last runaway and the creep target per bogie)
 next to what the plant knows and the core cannot (vehicle speed, true creep, cylinder
-and auxiliary reservoir pressures). It is how a run of the matrix is read tick by tick:
-why a bogie released there, how far the estimate is from the cylinder.
+and auxiliary reservoir pressures, and how much of the rail's adhesion each bogie
+uses: its wheelsets' braking force at the rail over the peak of their creep-force
+curves at the current speed, 1.0 at the peak, as the ideal reference brakes). It is
+how a run of the matrix is read tick by tick: why a bogie released there, how far the
+estimate is from the cylinder, what the rail would have taken.
 
 Timing: a row is the plant's state at the instant the core latched its readings, and
 the core's outputs of that tick; the command the row shows reaches the valves after the
@@ -38,7 +41,7 @@ def columns(adaptive: bool, n_aux: int) -> list[str]:
     for j in range(1, N_WHEELSETS + 1):
         cols += [f"creep_pct_{j}", f"true_creep_pct_{j}"]
     for b in range(1, N_BOGIES + 1):
-        cols += [f"state_{b}", f"pulse_ms_{b}", f"cylinder_bar_g_{b}"]
+        cols += [f"state_{b}", f"pulse_ms_{b}", f"cylinder_bar_g_{b}", f"adhesion_use_{b}"]
         if adaptive:
             cols += [f"p_est_bar_g_{b}", f"p_slip_bar_g_{b}", f"creep_target_pct_{b}"]
     cols += [f"aux_bar_g_{d}" for d in range(1, n_aux + 1)]
@@ -94,6 +97,9 @@ class TickLog:
             row[f"state_{n}"] = STATE_NAMES[out.bogie_state[b]]
             row[f"pulse_ms_{n}"] = out.pulse_ms[b]
             row[f"cylinder_bar_g_{n}"] = round(plant.p_cyl_g(b) / BAR, 4)
+            peak = plant.peak_adhesion_n(2 * b) + plant.peak_adhesion_n(2 * b + 1)
+            force = plant.force[2 * b] + plant.force[2 * b + 1]
+            row[f"adhesion_use_{n}"] = round(force / peak, 4) if peak > 0 else 0.0
             if self.adaptive:
                 row[f"p_est_bar_g_{n}"] = round(st.p_est[b] / PRESS_ONE_BAR, 4)
                 row[f"p_slip_bar_g_{n}"] = round(st.p_slip[b] / PRESS_ONE_BAR, 4)

@@ -233,6 +233,14 @@ class Plant:
     def p_aux_g(self, d: int) -> float:
         return self.m_aux[d] * self.rt / self.v_aux[d] - self.p_atm
 
+    def peak_adhesion_n(self, j: int) -> float:
+        """The largest braking force the rail under wheelset j offers it (both wheels)
+        at the current speed [N]: the peak of its creep-force curve (the ideal mode's
+        limit). The peak tables are built on the first call outside the ideal mode."""
+        if not self.peaks:
+            self.peaks = {c: peak_table(p, self.patch) for c, p in self.polach.items()}
+        return 2.0 * self.peaks[self.condition_at(j)].at(self.v)[0]
+
     @property
     def air_consumed_nl(self) -> float:
         """Free air drawn from the auxiliary reservoirs, normal litres (ISO 8778 ANR)."""

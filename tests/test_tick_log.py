@@ -98,6 +98,19 @@ def test_the_tick_log_has_every_tick_and_the_plants_truth_at_it() -> None:
         assert all(r[f"state_{b}"] == "FILL" for b in (1, 2, 3))
 
 
+def test_adhesion_use_is_the_force_over_the_curves_peak() -> None:
+    """No creep-force curve gives more than its peak: the use never exceeds 1; a
+    coasting wagon brakes with nothing; a WSP on low rail drives its bogies near the
+    peak at some tick."""
+    sc, _, log = _logged_run("adaptive")
+    uses = [r[f"adhesion_use_{b}"] for r in log.rows for b in (1, 2, 3)]
+    assert max(uses) <= 1.0 + 1e-3
+    assert max(uses) > 0.9
+    for r in log.rows:
+        if r["t_s"] < sc.brake.start_s:
+            assert all(abs(r[f"adhesion_use_{b}"]) < 0.01 for b in (1, 2, 3))
+
+
 def test_the_adaptive_estimate_falls_on_release_and_stays_on_hold() -> None:
     _, _, log = _logged_run("adaptive")
     rows = log.rows
@@ -125,5 +138,12 @@ def test_the_csv_has_the_logics_columns(tmp_path) -> None:
             rows = list(reader)
         assert len(rows) == len(log.rows)
         assert ("p_est_bar_g_1" in header) is has_model
-        assert {"v_est_mps", "state_3", "cylinder_bar_g_2", "aux_bar_g_2", "faults"} <= set(header)
+        assert {
+            "v_est_mps",
+            "state_3",
+            "cylinder_bar_g_2",
+            "adhesion_use_1",
+            "aux_bar_g_2",
+            "faults",
+        } <= set(header)
         assert any("RELEASE" in (r["state_1"], r["state_2"], r["state_3"]) for r in rows)
