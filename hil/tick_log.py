@@ -35,7 +35,8 @@ STATE_NAMES = ("OFF", "FILL", "HOLD", "RELEASE")
 
 
 def columns(adaptive: bool, n_aux: int) -> list[str]:
-    """The CSV header: the adaptive logic's pressure-model columns only when it runs;
+    """The CSV header: the adaptive logic's pressure-model columns only when it runs
+    (the calibration's `[logic] mode`);
     `n_aux` auxiliary reservoirs (one per distributor of the wagon)."""
     cols = ["tick", "t_s", "v_mps", "v_est_mps"]
     for j in range(1, N_WHEELSETS + 1):
@@ -57,7 +58,7 @@ class TickLog:
 
     def __init__(self, controller: PaperController) -> None:
         self.controller = controller
-        self.adaptive = controller.controller == "adaptive"
+        self.adaptive = controller.board.calibration.mode == "adaptive"
         self.plant: Plant | None = None
         self.rows: list[dict[str, Any]] = []
 

@@ -147,3 +147,29 @@ def test_the_csv_has_the_logics_columns(tmp_path) -> None:
             "faults",
         } <= set(header)
         assert any("RELEASE" in (r["state_1"], r["state_2"], r["state_3"]) for r in rows)
+
+
+def test_the_calibration_file_picks_the_logic_and_its_columns(tmp_path) -> None:
+    """`--calibration paper.toml` under `--controller adaptive` runs the paper's logic:
+    the paper's figures, and a tick log without the pressure model's columns."""
+    common = ("sim", "--scenario", f"smoke:{DROP_CASE}")
+    paper = _wsp(*common, "--controller", "paper", "--json", str(tmp_path / "p.json"))
+    assert paper.returncode == 0, paper.stderr
+    res = _wsp(
+        *common, "--controller", "adaptive",
+        "--calibration", "firmware/calibration/paper.toml",
+        "--json", str(tmp_path / "a.json"), "--ticks", str(tmp_path / "a.csv"),
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    p = json.loads((tmp_path / "p.json").read_text())
+    a = json.loads((tmp_path / "a.json").read_text())
+    assert a["stopping_distance_m"] == p["stopping_distance_m"]
+    assert a["valve_cycles"] == p["valve_cycles"]
+    with open(tmp_path / "a.csv", newline="") as fh:
+        header = next(csv.reader(fh))
+    assert "p_est_bar_g_1" not in header and "state_1" in header
+    bad = _wsp(*common, "--calibration", str(tmp_path / "none.toml"))
+    assert bad.returncode == 2 and "none.toml" in bad.stderr
+    assert "Traceback" not in bad.stderr
+    off = _wsp(*common, "--controller", "off", "--calibration", "firmware/calibration/paper.toml")
+    assert off.returncode == 2 and "--calibration" in off.stderr

@@ -29,6 +29,11 @@ def add_subparser(sub: Any) -> None:
     )
     p.add_argument("--controller", choices=CONTROLLERS, default="adaptive")
     p.add_argument("--params", help="wagon parameter file (default: the scenario's wagon)")
+    p.add_argument(
+        "--calibration",
+        help="the core's calibration TOML for paper or adaptive (default: the controller's, "
+        "firmware/calibration/paper.toml or default.toml); its [logic] mode picks the logic",
+    )
     p.add_argument("--json", type=Path, help="write the metrics JSON here")
     p.add_argument("--plots", type=Path, help="write the PNG figures into this folder")
     p.add_argument("--time-step", type=float, help="override run.time_step_s [s]")
@@ -72,6 +77,11 @@ def scenario_from_args(args: argparse.Namespace) -> tuple[Scenario, WagonParams]
 
 def main(args: argparse.Namespace) -> int:
     sc, params = scenario_from_args(args)
+    if args.calibration and args.controller not in CORE_CONTROLLERS:
+        raise UserError(
+            f"--calibration is the firmware core's; controller {args.controller!r} has none: "
+            f"use --controller {' or '.join(CORE_CONTROLLERS)}"
+        )
     log = None
     if args.ticks:
         if args.controller not in CORE_CONTROLLERS:
@@ -79,12 +89,12 @@ def main(args: argparse.Namespace) -> int:
                 f"--ticks logs the firmware core's ticks; controller {args.controller!r} has "
                 f"none: use --controller {' or '.join(CORE_CONTROLLERS)}"
             )
-        core = make_controller(args.controller, sc)
+        core = make_controller(args.controller, sc, args.calibration)
         assert isinstance(core, PaperController)
         log = TickLog(core)
         res, metrics = simulate(sc, params, args.controller, instance=log, plant_hook=log.attach)
     else:
-        res, metrics = simulate(sc, params, args.controller)
+        res, metrics = simulate(sc, params, args.controller, args.calibration)
     print(f"scenario {sc.name}: {sc.description}")
     print(format_table({args.controller: metrics}))
     if args.json:
