@@ -1,15 +1,20 @@
-"""Typed reading of TOML tables into frozen dataclasses.
+"""Typed reading of TOML tables into frozen dataclasses, and writing them back.
 
 Each dataclass field is read from the table key of the same name; the field's
 type annotation (float, int, str, bool, tuple[float, ...]) decides what is
 accepted. Errors name the file, the dotted key and the fix. Nested dataclasses
 are read from sub-tables. It cannot express unions or optional fields: every
 field is required unless it has a default.
+
+`to_toml` writes a dataclass as a TOML document that `from_table` reads back to an
+equal value: numbers exactly (repr), nested dataclasses as sub-tables, tuples of
+dataclasses as arrays of inline tables.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import tomllib
 import typing
 from pathlib import Path
@@ -99,3 +104,46 @@ def from_table(cls: type[T], table: dict[str, Any], where: str, error: type[Valu
     except ValueError as exc:
         raise error(f"{where}: {exc}" if where else str(exc)) from None
     return obj
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        if isinstance(v, float) and v != v or v in (float("inf"), float("-inf")):
+            raise ValueError(f"{v!r} has no TOML number")
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)  # a TOML basic string: the same escapes
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        items = (f"{f.name} = {_toml_value(getattr(v, f.name))}" for f in dataclasses.fields(v))
+        return "{ " + ", ".join(items) + " }"
+    if isinstance(v, tuple | list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} {v!r} as TOML")  # programming error
+
+
+def to_toml(obj: Any, skip: tuple[str, ...] = ("source_path",), header: str = "") -> str:
+    """Dataclass `obj` as a TOML document (`header` as its comment lines), without the
+    top-level fields named in `skip` (where a value says where it was read from)."""
+    lines = [f"# {h}" if h else "#" for h in header.splitlines()]
+    tables: list[tuple[str, Any]] = []
+
+    def emit(o: Any, prefix: str, names: tuple[str, ...]) -> None:
+        nested = []
+        for f in dataclasses.fields(o):
+            if f.name in names:
+                continue
+            v = getattr(o, f.name)
+            if dataclasses.is_dataclass(v) and not isinstance(v, type):
+                nested.append((f"{prefix}{f.name}", v))
+            else:
+                lines.append(f"{f.name} = {_toml_value(v)}")
+        tables.extend(nested)
+
+    emit(obj, "", skip)
+    while tables:
+        name, v = tables.pop(0)
+        lines += ["", f"[{name}]"]
+        emit(v, f"{name}.", ())
+    return "\n".join(lines) + "\n"

@@ -38,6 +38,10 @@ CASES = {
         "--scenario", "paper-degraded-loaded", "--controller", "adaptive", "--mode", "lockstep",
         "--tick-latches-only", "--truth-period", "0.1", "--no-plots", "--nvm", "{out}/nvm_in.bin",
     ],
+    "matrix_case_lockstep": [  # a case of the smoke matrix, by its results.csv name
+        "--scenario", "smoke:4358024e60f8", "--controller", "adaptive", "--mode", "lockstep",
+        "--tick-latches-only", "--truth-period", "0.1", "--no-plots",
+    ],
 }  # fmt: skip
 
 

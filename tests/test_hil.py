@@ -23,6 +23,7 @@ from realtime_checks import assert_no_release_above_edge_timing_speed
 from can_dbc import Codec
 from firmware import core, nvm
 from firmware.fixed import WHEEL_FACTOR_ONE, WHEEL_FACTOR_SHIFT
+from hil.matrix.build import case_scenario, names_a_case
 from hil.offline import make_controller, run, simulate
 from hil.replay import replay_file
 from hil.trace import read_trace
@@ -32,6 +33,9 @@ from plant_sim.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 DRIVER = ROOT / "tests" / "hil_driver.py"
+MATRIX_CASE = "smoke:4358024e60f8"
+"""A matrix case run as `wsp hil --scenario MATRIX:CASE` (tests/hil_driver.py): the
+smoke matrix's adhesion drop under a loaded wagon at 25 km/h."""
 NVM_FACTORS = (1.006, 0.994, 1.0, 1.012, 0.9885, 1.003)
 """What the NVM-loaded HIL run powers up with (within the default calibration's band)."""
 
@@ -75,6 +79,7 @@ def hil_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
         "dry_realtime",
         "adaptive_lockstep",
         "adaptive_nvm_lockstep",
+        "matrix_case_lockstep",
     }
     return out
 
@@ -93,8 +98,11 @@ def _offline_ticks(
     """The in-process run's valve command per tick, and its stopping distance; the
     board first given ``factors`` (core.load_factors) when named, as the firmware
     process does with its NVM."""
-    sc = load_scenario(scenario)
-    params = load_params(sc.wagon)
+    if names_a_case(scenario):
+        sc, params = case_scenario(scenario)
+    else:
+        sc = load_scenario(scenario)
+        params = load_params(sc.wagon)
     ctl = make_controller(controller, sc)
     if ctl is not None:
         if factors is not None:
@@ -115,6 +123,7 @@ def _offline_ticks(
         ("degraded_full_lockstep", "paper"),
         ("adaptive_lockstep", "adaptive"),
         ("adaptive_nvm_lockstep", "adaptive"),
+        ("matrix_case_lockstep", "adaptive"),
     ],
 )
 def test_lockstep_hil_equals_in_process_sim(hil_out: Path, name: str, controller: str) -> None:
@@ -125,7 +134,8 @@ def test_lockstep_hil_equals_in_process_sim(hil_out: Path, name: str, controller
     assert _status(hil_out, name) == 0
     trace = read_trace(hil_out / name / "trace.log")
     loaded = [on_wire(x)[1] for x in NVM_FACTORS] if "nvm" in name else None
-    expected, distance = _offline_ticks("paper-degraded-loaded", controller, loaded)
+    scenario = MATRIX_CASE if name == "matrix_case_lockstep" else "paper-degraded-loaded"
+    expected, distance = _offline_ticks(scenario, controller, loaded)
     answered = [vc for vc in trace.valve_commands][: len(expected)]
     got = [(vc.no, vc.nc) for vc in answered]
     assert [vc.tick for vc in answered] == list(range(len(expected)))
@@ -155,6 +165,18 @@ def test_new_traces_replay_identically_with_their_diagnostics(hil_out: Path, nam
     assert res.diag_compared == 2 + 2 * (res.ticks // 10) and res.diag_mismatches == 0
     assert res.power_up is not None
     assert res.power_up["nvm_load"] == ("LOADED" if "nvm" in name else "MISSING")
+
+
+def test_a_matrix_case_runs_from_the_files_it_is_written_to(hil_out: Path) -> None:
+    """`wsp hil --scenario MATRIX:CASE` writes the case and its wagon into --out and runs
+    them; the run is named as results.csv names it."""
+    run_dir = hil_out / "matrix_case_lockstep"
+    case = MATRIX_CASE.rpartition(":")[2]
+    scenario_file = run_dir / f"case-{case}.toml"
+    assert load_scenario(str(scenario_file)).wagon == str(run_dir / f"case-{case}-wagon.toml")
+    m = _metrics(hil_out, "matrix_case_lockstep")
+    assert m["scenario"] == MATRIX_CASE
+    assert m["scenario_file"] == str(scenario_file)
 
 
 def test_the_board_reports_and_saves_its_factors(hil_out: Path) -> None:

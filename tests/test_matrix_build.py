@@ -146,3 +146,30 @@ def test_build_case_sets_every_axis() -> None:
     assert (sc.brake.command, sc.brake.regime, sc.brake.start_s) == ("full_service", "G", 10.0)
     assert sc.run.valve_latency_s == 0.05
     assert sc.name == f"m:{c.id}"
+
+
+@pytest.mark.parametrize(
+    "load,adhesion", [("empty", "alternating@"), ("loaded", "patch@"), ("0.5", "degraded*")]
+)
+def test_a_case_written_to_files_reads_back_the_same(tmp_path, load, adhesion) -> None:
+    """write_case_files: the scenario and wagon files it writes load (load_scenario,
+    load_params, as `wsp hil` and the plant process read them) to what build_case gave."""
+    from hil.matrix.build import case_scenario, write_case_files
+    from hil.matrix.spec import load_matrix
+
+    spec = load_matrix("en15595-like")
+    case = next(
+        c for c in spec.all_cases() if str(c.load) == load and c.adhesion.startswith(adhesion)
+    )
+    ref = f"{spec.name}:{case.id}"
+    path = write_case_files(ref, tmp_path / "out")
+    assert path == (tmp_path / "out" / f"case-{case.id}.toml").resolve()
+    sc = load_scenario(str(path))
+    params = load_params(sc.wagon)
+    want_sc, want_params = case_scenario(ref)
+    assert dataclasses.replace(sc, wagon=want_sc.wagon, source_path="") == want_sc
+    assert dataclasses.replace(params, source_path="") == dataclasses.replace(
+        want_params, source_path=""
+    )
+    if adhesion.endswith("@"):  # the stretches along the track survived the trip
+        assert len(sc.adhesion.profile) >= 2

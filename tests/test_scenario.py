@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -198,3 +199,26 @@ def test_reference_traces_name_their_files_relative_to_the_repository() -> None:
             assert not ref.is_absolute(), (path.name, key, m[key])
             assert (root / ref).is_file(), (path.name, key, m[key])
         assert load_scenario(str(root / m["scenario_file"])).name == m["scenario"]
+
+
+def test_every_shipped_scenario_and_wagon_writes_back_exactly() -> None:
+    """to_toml is from_table's inverse: numbers, strings, sub-tables and arrays of
+    inline tables read back to equal values."""
+    from plant_sim.errors import ParameterError
+    from plant_sim.params import WagonParams, load_params
+    from plant_sim.scenario import Scenario
+    from plant_sim.tomlfields import from_table, to_toml
+
+    for name in list_scenarios():
+        sc = load_scenario(name)
+        text = to_toml(sc, header="a header\nof two lines")
+        assert text.startswith("# a header\n# of two lines\n")
+        back = from_table(Scenario, tomllib.loads(text), "", ScenarioError)
+        assert dataclasses.replace(back, source_path=sc.source_path) == sc, name
+    for name in ("empty", "loaded"):
+        p = load_params(name)
+        back_p = from_table(WagonParams, tomllib.loads(to_toml(p)), "", ParameterError)
+        assert dataclasses.replace(back_p, source_path=p.source_path) == p, name
+    tricky = dataclasses.replace(load_scenario(list_scenarios()[0]), description='a "q" \\ é')
+    back = from_table(Scenario, tomllib.loads(to_toml(tricky)), "", ScenarioError)
+    assert back.description == tricky.description

@@ -11,11 +11,17 @@ from typing import Any
 
 from hil import firmwares
 from hil.errors import UserError
+from hil.matrix.build import names_a_case, write_case_files
 
 
 def add_subparser(sub: Any) -> None:
     p = sub.add_parser("hil", help="run firmware and plant as processes over CAN, record, report")
-    p.add_argument("--scenario", required=True, help="scenario name (plant_sim/scenarios) or path")
+    p.add_argument(
+        "--scenario",
+        required=True,
+        help="scenario name (plant_sim/scenarios) or path, or a matrix case MATRIX:CASE "
+        "(written to OUT/case-CASE.toml and its wagon file, which the run then reads)",
+    )
     p.add_argument("--controller", choices=("off", "paper", "adaptive"), default="adaptive")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--interface", default="socketcan", help="python-can interface")
@@ -107,6 +113,9 @@ def guest_argv(args: argparse.Namespace) -> list[str]:
 def main(args: argparse.Namespace) -> int:
     if not 0 <= args.rt_priority <= 99:
         raise UserError(f"--rt-priority must be from 0 to 99, not {args.rt_priority}")
+    if names_a_case(args.scenario):
+        # The plant and firmware processes (and the guest) read scenarios from files.
+        args.scenario = str(write_case_files(args.scenario, args.out))
     if getattr(args, "fault", None):
         from hil.faults import parse_spec
 

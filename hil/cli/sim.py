@@ -9,14 +9,13 @@ from pathlib import Path
 from typing import Any
 
 from hil.errors import UserError
-from hil.matrix.build import case_scenario
-from hil.matrix.errors import MatrixError
+from hil.matrix.build import case_scenario, names_a_case
 from hil.metrics import format_table
 from hil.offline import CONTROLLERS, CORE_CONTROLLERS, make_controller, run, simulate
 from hil.paper_controller import PaperController
 from hil.tick_log import TickLog
 from plant_sim.params import WagonParams, load_params
-from plant_sim.scenario import Scenario, load_scenario, resolve_scenario_path
+from plant_sim.scenario import Scenario, load_scenario
 
 
 def add_subparser(sub: Any) -> None:
@@ -56,14 +55,8 @@ def scenario_from_args(args: argparse.Namespace) -> tuple[Scenario, WagonParams]
         overrides["valve_latency_s"] = args.latency
     if getattr(args, "flow_model", None) is not None:
         overrides["flow_model"] = args.flow_model
-    if ":" in args.scenario and not resolve_scenario_path(args.scenario).exists():
-        try:
-            sc, params = case_scenario(args.scenario)
-        except MatrixError as exc:
-            raise UserError(
-                f"--scenario {args.scenario}: no scenario of that name or path, and as a "
-                f"matrix case: {exc}"
-            ) from None
+    if names_a_case(args.scenario):
+        sc, params = case_scenario(args.scenario)
         if overrides:
             settings: dict[str, Any] = dict(overrides)
             sc = dataclasses.replace(sc, run=dataclasses.replace(sc.run, **settings))

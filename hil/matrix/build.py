@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import random
 from functools import lru_cache
+from pathlib import Path
 
 from hil.matrix.axes import (
     ALTERNATING_DECEL_MPS2,
@@ -31,7 +32,9 @@ from plant_sim.scenario import (
     Encoders,
     RunSettings,
     Scenario,
+    resolve_scenario_path,
 )
+from plant_sim.tomlfields import to_toml
 
 
 @lru_cache(maxsize=64)
@@ -99,24 +102,53 @@ def build_case(case: Case, matrix_name: str) -> tuple[Scenario, WagonParams]:
     return scenario, params
 
 
+def names_a_case(scenario: str) -> bool:
+    """True if a --scenario argument names a matrix case (MATRIX:CASE) rather than a
+    scenario: it has a colon and no scenario file of that name or path exists."""
+    return ":" in scenario and not resolve_scenario_path(scenario).exists()
+
+
 def case_scenario(ref: str) -> tuple[Scenario, WagonParams]:
     """The scenario and wagon of one matrix case, named as results.csv's scenario
     column names it: MATRIX:CASE, MATRIX a shipped matrix or a matrix file, CASE the
-    case id. Raises MatrixError naming what is wrong."""
+    case id. Raises MatrixError naming what is wrong (for a --scenario argument that
+    names no scenario file either)."""
     matrix, sep, case_id = ref.rpartition(":")
     if not sep or not matrix or not case_id:
         raise MatrixError(
-            f"{ref!r}: a matrix case is MATRIX:CASE, e.g. en15595-like:fc076fc33221 "
-            "(results.csv's scenario column)"
+            f"{ref!r}: no scenario of that name or path, nor a matrix case MATRIX:CASE "
+            "(e.g. en15595-like:fc076fc33221, as results.csv's scenario column names a run)"
         )
-    spec = load_matrix(matrix)
+    try:
+        spec = load_matrix(matrix)
+    except MatrixError as exc:
+        raise MatrixError(
+            f"{ref}: no scenario of that name or path; as a matrix case: {exc}"
+        ) from None
     for case in spec.all_cases():
         if case.id == case_id:
             return build_case(case, spec.name)
     raise MatrixError(
-        f"{ref}: {case_id!r} is not a case of matrix {spec.source}; the ids are "
-        f"results.csv's case column, or: wsp matrix --matrix {matrix} --list-cases"
+        f"{ref}: no scenario of that name or path, and {case_id!r} is not a case of matrix "
+        f"{spec.source}; the ids are results.csv's case column, or: "
+        f"wsp matrix --matrix {matrix} --list-cases"
     )
+
+
+def write_case_files(ref: str, folder: Path) -> Path:
+    """Write matrix case `ref` (MATRIX:CASE, as case_scenario) as a scenario file and
+    the wagon parameter file it names into `folder` (created); return the scenario
+    file's path. Where a scenario name is taken, this path is: `wsp hil` runs a case
+    with it, the plant process and the guest read the same files."""
+    sc, params = case_scenario(ref)
+    stem = ref.rpartition(":")[2]
+    folder.mkdir(parents=True, exist_ok=True)
+    params_path = (folder / f"case-{stem}-wagon.toml").resolve()
+    params_path.write_text(to_toml(params, header=f"Wagon of matrix case {ref} ({sc.wagon})."))
+    scenario_path = (folder / f"case-{stem}.toml").resolve()
+    sc = dataclasses.replace(sc, wagon=str(params_path))
+    scenario_path.write_text(to_toml(sc, header=f"Matrix case {ref}: {sc.description}"))
+    return scenario_path
 
 
 def radii_text(radii: tuple[float, ...]) -> str:
