@@ -106,20 +106,21 @@ def from_table(cls: type[T], table: dict[str, Any], where: str, error: type[Valu
     return obj
 
 
-def _toml_value(v: Any) -> str:
+def toml_value(v: Any) -> str:
+    """One TOML value: a bool, an int or float (exactly, repr), a string, a dataclass
+    (an inline table) or a tuple or list of these (an array)."""
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, int | float):
-        if isinstance(v, float) and v != v or v in (float("inf"), float("-inf")):
-            raise ValueError(f"{v!r} has no TOML number")
-        return repr(v)
+        return repr(v)  # inf and nan too: TOML has them
     if isinstance(v, str):
-        return json.dumps(v)  # a TOML basic string: the same escapes
+        # A TOML basic string: JSON's escapes, and DEL, which TOML also escapes.
+        return json.dumps(v, ensure_ascii=False).replace("\x7f", "\\u007f")
     if dataclasses.is_dataclass(v) and not isinstance(v, type):
-        items = (f"{f.name} = {_toml_value(getattr(v, f.name))}" for f in dataclasses.fields(v))
+        items = (f"{f.name} = {toml_value(getattr(v, f.name))}" for f in dataclasses.fields(v))
         return "{ " + ", ".join(items) + " }"
     if isinstance(v, tuple | list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
     raise TypeError(f"cannot write {type(v).__name__} {v!r} as TOML")  # programming error
 
 
@@ -138,7 +139,7 @@ def to_toml(obj: Any, skip: tuple[str, ...] = ("source_path",), header: str = ""
             if dataclasses.is_dataclass(v) and not isinstance(v, type):
                 nested.append((f"{prefix}{f.name}", v))
             else:
-                lines.append(f"{f.name} = {_toml_value(v)}")
+                lines.append(f"{f.name} = {toml_value(v)}")
         tables.extend(nested)
 
     emit(obj, "", skip)

@@ -219,6 +219,8 @@ def test_every_shipped_scenario_and_wagon_writes_back_exactly() -> None:
         p = load_params(name)
         back_p = from_table(WagonParams, tomllib.loads(to_toml(p)), "", ParameterError)
         assert dataclasses.replace(back_p, source_path=p.source_path) == p, name
-    tricky = dataclasses.replace(load_scenario(list_scenarios()[0]), description='a "q" \\ é')
+    tricky = dataclasses.replace(
+        load_scenario(list_scenarios()[0]), description='a "q" \\ é 😀 \x7f\n'
+    )
     back = from_table(Scenario, tomllib.loads(to_toml(tricky)), "", ScenarioError)
     assert back.description == tricky.description
