@@ -155,3 +155,24 @@ def test_summary_md_has_the_acceptance_table_with_the_failing_runs() -> None:
         in section
     )
     assert "adaptive, lowest aux reservoir [bar g]: 1 runs fail, the worst low1 (2.5)" in section
+
+
+def test_the_run_closest_to_a_lock_is_named_and_locked_runs_are_not_it() -> None:
+    """closest_to_lock: among the runs without locked time, the one whose largest
+    wheelset creep is highest (a locked run's creep of 1.0 does not count)."""
+    rows = programme()
+    for r in rows:
+        if r["controller"] == "adaptive" and r["case"] == "low2":
+            r["max_creep"] = [0.05, 0.76, 0.1, 0.1, 0.2, 0.3]
+        if r["controller"] == "adaptive" and r["case"] == "dry":
+            r["max_creep"] = [0.9] * 6
+            r["locked_time_s"] = 0.5
+    summary = compute_summary(rows, "hand-made")
+    acc = summary["acceptance"]["controllers"]
+    assert acc["adaptive"]["closest_to_lock"] == {"case": "low2", "value": 0.76}
+    assert acc["paper"]["closest_to_lock"]["case"] != "low1"  # paper's low1 locks
+    md = summary_markdown(summary)
+    assert (
+        "adaptive, closest to a lock without locked time: low2, largest creep 0.76 "
+        "(a lock is above 0.9)" in md
+    )

@@ -26,6 +26,11 @@ The criteria (key: what is measured, over which runs, the limit):
 - `dry_valve_cycles`: valve cycles (commanded transitions out of fill, all bogies) on
   the dry runs without a slide: 0.
 
+Beside the criteria, `closest_to_lock` is not judged: the run without locked time whose
+largest creep (any wheelset, `max_creep`) came nearest to a lock, that is to
+1 - LOCK_RATIO (a wheelset turning at under 10 % of the vehicle's speed). "No locked
+time" met with a run at 0.8 is met with little margin.
+
 A criterion with no run to judge (no low-adhesion case, no `off` run) is `met` None:
 not judged, which is not a pass. `ideal` and `off` are references, not judged.
 What it cannot say: only what the matrix ran; a criterion met on it is met on those
@@ -39,6 +44,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 from hil.matrix.axes import parse_adhesion
+from hil.metrics import LOCK_RATIO
 
 # Limits of the adaptive logic's qualification programme (README, "Acceptance").
 UTILISATION_MIN = 0.95  # every low-adhesion run
@@ -191,7 +197,21 @@ def judge(
     return {
         "criteria": criteria,
         "met": all(c["met"] is True for c in criteria.values()),
+        "closest_to_lock": closest_to_lock(rows),
     }
+
+
+def closest_to_lock(rows: Sequence[dict[str, Any]]) -> dict[str, Any] | None:
+    """The run without locked time whose largest wheelset creep is the highest: its case
+    and that creep (fraction; a lock is above 1 - LOCK_RATIO); None without such a run."""
+    best: dict[str, Any] | None = None
+    for r in sorted(rows, key=lambda r: r["case"]):
+        if r["locked_time_s"] > 0 or not r["max_creep"]:
+            continue
+        c = max(r["max_creep"])
+        if best is None or c > best["value"]:
+            best = {"case": r["case"], "value": c}
+    return best
 
 
 def compute_acceptance(
@@ -254,6 +274,14 @@ def format_markdown(acceptance: dict[str, Any]) -> list[str]:
         "every criterion met" if acceptance["controllers"][c]["met"] else "NOT MET" for c in ctls
     ]
     lines.append("| **verdict** | | " + " | ".join(verdicts) + " |")
+    for c in ctls:
+        near = acceptance["controllers"][c].get("closest_to_lock")
+        if near is not None:
+            lines.append("")
+            lines.append(
+                f"{c}, closest to a lock without locked time: {near['case']}, largest creep "
+                f"{near['value']:.3g} (a lock is above {1 - LOCK_RATIO:.2g})"
+            )
     for c in ctls:
         for crit in CRITERIA:
             failing = acceptance["controllers"][c]["criteria"][crit.key]["failing"]
