@@ -119,9 +119,9 @@ class Plant:
         self._single_law = (
             self._laws[self.stretches[0].condition] if len(self.stretches) == 1 else None
         )
-        self.peaks: dict[str, PeakTable] = {}
-        if ideal:
-            self.peaks = {c: peak_table(p, self.patch) for c, p in self.polach.items()}
+        # Peak adhesion per rail condition against speed: the ideal mode's limit, built
+        # at once for it and on the first peak_adhesion_n call otherwise.
+        self.peaks: dict[str, PeakTable] = self._peak_tables() if ideal else {}
 
         # Brake pipe and distributors
         bp = params.brake_pipe
@@ -233,12 +233,15 @@ class Plant:
     def p_aux_g(self, d: int) -> float:
         return self.m_aux[d] * self.rt / self.v_aux[d] - self.p_atm
 
+    def _peak_tables(self) -> dict[str, PeakTable]:
+        return {c: peak_table(p, self.patch) for c, p in self.polach.items()}
+
     def peak_adhesion_n(self, j: int) -> float:
         """The largest braking force the rail under wheelset j offers it (both wheels)
         at the current speed [N]: the peak of its creep-force curve (the ideal mode's
         limit). The peak tables are built on the first call outside the ideal mode."""
         if not self.peaks:
-            self.peaks = {c: peak_table(p, self.patch) for c, p in self.polach.items()}
+            self.peaks = self._peak_tables()
         return 2.0 * self.peaks[self.condition_at(j)].at(self.v)[0]
 
     @property

@@ -70,18 +70,14 @@ def scenario_from_args(args: argparse.Namespace) -> tuple[Scenario, WagonParams]
 
 def main(args: argparse.Namespace) -> int:
     sc, params = scenario_from_args(args)
-    if args.calibration and args.controller not in CORE_CONTROLLERS:
-        raise UserError(
-            f"--calibration is the firmware core's; controller {args.controller!r} has none: "
-            f"use --controller {' or '.join(CORE_CONTROLLERS)}"
-        )
+    for option, given in (("--calibration", args.calibration), ("--ticks", args.ticks)):
+        if given and args.controller not in CORE_CONTROLLERS:
+            raise UserError(
+                f"{option} is the firmware core's; controller {args.controller!r} has none: "
+                f"use --controller {' or '.join(CORE_CONTROLLERS)}"
+            )
     log = None
     if args.ticks:
-        if args.controller not in CORE_CONTROLLERS:
-            raise UserError(
-                f"--ticks logs the firmware core's ticks; controller {args.controller!r} has "
-                f"none: use --controller {' or '.join(CORE_CONTROLLERS)}"
-            )
         core = make_controller(args.controller, sc, args.calibration)
         assert isinstance(core, PaperController)
         log = TickLog(core)
