@@ -1,7 +1,8 @@
 """The truth oracle (hil/truth_oracle.py) keeps to the valves' limits it is meant to
 measure: one command per tick, no hold or release reaching the safety timer, and its
 wheels below the peak (never locked), and it stops shorter than WSP-off on degraded
-rail."""
+rail; with valve pulses below the tick it fills in pulses only and holds nearer the
+peak."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ import pytest
 from hil.campaign import longest_out_of_fill_s
 from hil.metrics import compute_metrics
 from hil.offline import RunResult, run
-from hil.truth_oracle import run_oracle
+from hil.truth_oracle import TruthOracle, run_oracle
 from plant_sim.params import load_params
 from plant_sim.scenario import load_scenario
 
@@ -54,6 +55,35 @@ def test_without_the_safety_timer_it_holds_longer_and_draws_less_air() -> None:
     free, _, _ = _runs(False)
     assert _longest_out_of_fill_s(free) > 10.0
     assert free.series.air_nl[-1] < timed.series.air_nl[-1]
+
+
+def test_with_pulses_it_fills_in_pulses_and_holds_nearer_the_peak() -> None:
+    sc = load_scenario(SCENARIO)
+    params = load_params(sc.wagon)
+    whole, _, ideal = _runs(True)
+    oracle = TruthOracle(pulses=True)
+    commands: set[tuple[int, int, int]] = set()
+    tick = oracle.tick
+
+    def logged_tick(k: int, encoders: object, no_cmd: list[int], nc_cmd: list[int]) -> None:
+        tick(k, encoders, no_cmd, nc_cmd)  # type: ignore[arg-type]
+        commands.update(zip(no_cmd, nc_cmd, oracle.pulse_ms, strict=True))
+
+    oracle.tick = logged_tick  # type: ignore[method-assign]
+    pulsed = run(params, sc, oracle, plant_hook=oracle.attach)
+    pulses = {ms for no, nc, ms in commands if ms != 0}
+    assert pulses and pulses <= {10, 20, 30}  # ValveCommand PulseN: 10-30 ms
+    assert all(no == 0 and nc == 0 for no, nc, ms in commands if ms != 0)  # fills only
+    # Filled in pulses, this rail's peak is never passed: no release at all.
+    assert not any(nc for _, nc, _ in commands)
+    m = compute_metrics(pulsed.series, ideal)
+    m_whole = compute_metrics(whole.series, ideal)
+    assert m["locked_time_s"] == 0.0
+    assert m["adhesion_utilisation"] > m_whole["adhesion_utilisation"]
+    assert m["air_consumed_nl"] < m_whole["air_consumed_nl"]
+    # 49 ticks out of fill, then a break of one 10 ms pulse: the 90 ms after it count
+    # as out of fill too (+ one record step).
+    assert 4.9 < _longest_out_of_fill_s(pulsed) <= 4.9 + 0.09 + 0.011
 
 
 def test_the_tool_names_an_unknown_case() -> None:

@@ -2,7 +2,8 @@
 valves and the safety timer cost a WSP that knows the rail and the cylinder pressures.
 
     .venv/bin/python tools/truth_oracle_runs.py --matrix en15595-like \\
-        [--case ID ...] [--results DIR/results.csv] [--no-safety-timer] [--margin 0.97]
+        [--case ID ...] [--results DIR/results.csv] [--no-safety-timer] [--margin 0.97] \\
+        [--pulses]
 
 One markdown row per case: the oracle's adhesion utilisation, distance against
 WSP-off, lowest auxiliary reservoir (bar gauge) and air drawn (NL); with --results
@@ -43,6 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--results", type=Path, help="a wsp matrix results.csv, for off/adaptive")
     ap.add_argument("--no-safety-timer", action="store_true", help="holds without limit")
     ap.add_argument("--margin", type=float, default=0.97, help="fraction of p* held below")
+    ap.add_argument(
+        "--pulses", action="store_true", help="fills may end after 10-30 ms (ValveCommand PulseN)"
+    )
     args = ap.parse_args(argv)
     if not 0.5 <= args.margin <= 1.0:
         raise SystemExit(f"--margin {args.margin}: give a fraction from 0.5 to 1.0")
@@ -70,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
         off_m = float(off["stopping_distance_m"]) if off else None
         if off_m is None:
             off_m = run(params, sc, None).series.stopping_distance_m
-        m = compute_metrics(run_oracle(params, sc, args.margin, timer).series, ideal)
+        m = compute_metrics(run_oracle(params, sc, args.margin, timer, args.pulses).series, ideal)
         cells = [
             cid,
             case.adhesion,
