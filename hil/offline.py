@@ -7,7 +7,12 @@ say. Its valve command reaches the plant after the scenario's `valve_latency_s`.
 Controllers are `off` (valves never energised), `ideal` (the physical limit: no
 valves, every wheelset at min(demand, peak adhesion)), `paper` and `adaptive` (the
 firmware core, through the same input conversion as the firmware process, with
-firmware/calibration/paper.toml and with the default calibration).
+firmware/calibration/paper.toml and with the default calibration), and `oracle`, a
+study controller and the one exception to "never on plant truth": the truth oracle
+of hil/truth_oracle.py, which reads the plant's rail, peak adhesion and cylinder
+pressures and holds each bogie just below the pressure its peak takes (0.97 of it),
+with the valves' 10-30 ms fill pulses: what a WSP that knew the rail would reach with
+these valves, the tick and the safety timer.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ from plant_sim.plant import BAR, Plant
 from plant_sim.scenario import Scenario
 from plant_sim.valve_driver import ValveDriver
 
-CONTROLLERS = ("off", "paper", "adaptive", "ideal")
+CONTROLLERS = ("off", "paper", "adaptive", "ideal", "oracle")
 CORE_CONTROLLERS = ("paper", "adaptive")
 """The controllers that run the firmware core (and take a calibration file)."""
 
@@ -38,7 +43,9 @@ class ValveController(Protocol):
     between two ticks, a whole number of plant time steps); without one it ticks at
     the Sync period, `SYNC_PERIOD_S`.  And a `pulse_ms` attribute: per bogie, the ms
     its last command's fill or release lasts before the bogie holds (ValveCommand
-    PulseN, plant_sim.valve_driver); without one every command lasts the tick."""
+    PulseN, plant_sim.valve_driver); without one every command lasts the tick.  And an
+    `attach(plant)` method, which `run` calls with the new plant before the first step:
+    a study controller that reads the plant's truth (hil/truth_oracle.py, hil/tick_log.py)."""
 
     def tick(self, k: int, encoders: EncoderBank, no_cmd: list[int], nc_cmd: list[int]) -> None:
         """Read the latched encoder readings, write the valve command in place."""
@@ -111,6 +118,9 @@ def run(
     if plant_hook is not None:
         plant_hook(plant)
     ctl = controller or OffController()
+    attach = getattr(ctl, "attach", None)
+    if attach is not None:
+        attach(plant)
     h = scenario.run.time_step_s
     n_tick = steps_per_tick(getattr(ctl, "tick_period_s", SYNC_PERIOD_S), scenario)
     driver = ValveDriver(h, scenario.run.valve_latency_s)
@@ -154,6 +164,10 @@ def make_controller(
         return PaperController.from_scenario(sc, calibration)
     if name == "adaptive":
         return AdaptiveController.from_scenario(sc, calibration)
+    if name == "oracle":
+        from hil.truth_oracle import TruthOracle  # it runs its stops through run()
+
+        return TruthOracle(pulses=True)
     return None
 
 
@@ -171,19 +185,17 @@ def simulate(
     controller: str,
     calibration: str | None = None,
     instance: ValveController | None = None,
-    plant_hook: Callable[[Plant], None] | None = None,
 ) -> Simulation:
     """Run `controller` and the ideal reference; return the run and its metrics.
 
     `instance` is the object to run as `controller` (e.g. a hil.tick_log.TickLog around
-    it); without one, make_controller builds it. `plant_hook` is passed to `run` for
-    the controller's run (not the ideal reference's)."""
+    it); without one, make_controller builds it."""
     ideal = run(params, sc, None, ideal=True)
     if controller == "ideal":
         res = ideal
     else:
         ctl = instance if instance is not None else make_controller(controller, sc, calibration)
-        res = run(params, sc, ctl, plant_hook=plant_hook)
+        res = run(params, sc, ctl)
     metrics = compute_metrics(res.series, ideal.series.stopping_distance_m)
     metrics.update(run_description(sc, params, controller))
     return Simulation(res, metrics)

@@ -53,8 +53,8 @@ def columns(adaptive: bool, n_aux: int) -> list[str]:
 class TickLog:
     """A core controller (paper or adaptive) that also logs each of its ticks.
 
-    Pass `attach` as the run's `plant_hook` (hil.offline.run) so that the log sees the
-    plant; ticks before that are not logged. `rows` holds one dict per tick."""
+    hil.offline.run calls `attach` with the plant before the first step, so that the
+    log sees it; ticks before that are not logged. `rows` holds one dict per tick."""
 
     def __init__(self, controller: PaperController) -> None:
         self.controller = controller
@@ -63,6 +63,7 @@ class TickLog:
         self.rows: list[dict[str, Any]] = []
 
     def attach(self, plant: Plant) -> None:
+        """The plant whose truth the log records beside the core's readings."""
         self.plant = plant
 
     @property

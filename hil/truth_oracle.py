@@ -72,14 +72,15 @@ class TruthOracle:
         self.filled = [True] * N_BOGIES
 
     def attach(self, plant: Plant) -> None:
-        """The plant hook of hil.offline.run: the truth this controller reads."""
+        """The plant this controller reads (hil.offline.run calls it before the first
+        step)."""
         self.plant = plant
         self.peaks = {c: peak_table(p, plant.patch) for c, p in plant.polach.items()}
 
     def tick(self, k: int, encoders: EncoderBank, no_cmd: list[int], nc_cmd: list[int]) -> None:
         p = self.plant
         if p is None:
-            raise RuntimeError("TruthOracle.tick before attach: pass attach as the plant hook")
+            raise RuntimeError("TruthOracle.tick before attach: run it through hil.offline.run")
         for b in range(N_BOGIES):
             pc = p.p_cyl_g(b)
             last = self.last_pa[b]
@@ -125,5 +126,4 @@ def run_oracle(
     pulses: bool = False,
 ) -> RunResult:
     """One stop under `TruthOracle`."""
-    oracle = TruthOracle(margin, safety_timer, pulses)
-    return run(params, sc, oracle, plant_hook=oracle.attach)
+    return run(params, sc, TruthOracle(margin, safety_timer, pulses))

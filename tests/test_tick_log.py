@@ -75,7 +75,7 @@ def test_the_cli_rejects_ticks_without_a_core_and_unknown_cases(tmp_path) -> Non
 def _logged_run(controller: str):
     sc, params = case_scenario(f"smoke:{DROP_CASE}")
     log = TickLog(make_controller(controller, sc))  # type: ignore[arg-type]
-    res, _ = simulate(sc, params, controller, instance=log, plant_hook=log.attach)
+    res, _ = simulate(sc, params, controller, instance=log)
     return sc, res, log
 
 

@@ -6,6 +6,7 @@ peak."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from functools import cache
@@ -14,6 +15,12 @@ from pathlib import Path
 import pytest
 
 from hil.campaign import longest_out_of_fill_s
+from hil.matrix.build import build_case
+from hil.matrix.controllers import parse_controllers
+from hil.matrix.errors import MatrixError
+from hil.matrix.executors import PoolExecutor
+from hil.matrix.programme import run_programme
+from hil.matrix.spec import load_matrix
 from hil.metrics import compute_metrics
 from hil.offline import RunResult, run
 from hil.truth_oracle import TruthOracle, run_oracle
@@ -70,7 +77,7 @@ def test_with_pulses_it_fills_in_pulses_and_holds_nearer_the_peak() -> None:
         commands.update(zip(no_cmd, nc_cmd, oracle.pulse_ms, strict=True))
 
     oracle.tick = logged_tick  # type: ignore[method-assign]
-    pulsed = run(params, sc, oracle, plant_hook=oracle.attach)
+    pulsed = run(params, sc, oracle)
     pulses = {ms for no, nc, ms in commands if ms != 0}
     assert pulses and pulses <= {10, 20, 30}  # ValveCommand PulseN: 10-30 ms
     assert all(no == 0 and nc == 0 for no, nc, ms in commands if ms != 0)  # fills only
@@ -107,3 +114,60 @@ def test_the_tool_refuses_a_margin_out_of_range(margin: str) -> None:
         timeout=120,
     )
     assert r.returncode != 0 and f"--margin {margin}" in r.stderr
+
+
+def test_wsp_sim_runs_it_as_the_oracle_controller(tmp_path: Path) -> None:
+    """`wsp sim --controller oracle` is the oracle with valve pulses, 0.97 of the peak."""
+    sc = load_scenario(SCENARIO)
+    params = load_params(sc.wagon)
+    direct = run_oracle(params, sc, 0.97, True, True).series
+    out = tmp_path / "m.json"
+    r = subprocess.run(
+        [sys.executable, "-m", "hil.cli", "sim", "--scenario", SCENARIO]
+        + ["--controller", "oracle", "--json", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
+    )
+    assert r.returncode == 0, r.stderr
+    m = json.loads(out.read_text())
+    assert m["controller"] == "oracle"
+    assert m["stopping_distance_m"] == round(direct.stopping_distance_m, 3)
+    assert m["air_consumed_nl"] == round(direct.air_nl[-1], 2)
+
+
+@pytest.mark.parametrize("option", [["--ticks", "t.csv"], ["--calibration", "x.toml"]])
+def test_wsp_sim_refuses_the_cores_options_for_the_oracle(option: list[str]) -> None:
+    r = subprocess.run(
+        [sys.executable, "-m", "hil.cli", "sim", "--scenario", SCENARIO]
+        + ["--controller", "oracle", *option],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
+    assert r.returncode == 2
+    assert f"error: {option[0]} is the firmware core's; controller 'oracle' has none" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_the_matrix_runs_it_beside_the_others(tmp_path: Path) -> None:
+    """`wsp matrix --controller off,oracle`: one oracle row per case, the oracle's own
+    figures; it takes no calibration file."""
+    spec = load_matrix("smoke")
+    case = next(c for c in spec.cases() if c.adhesion == "degraded")  # the oracle acts
+    result = run_programme(
+        spec,
+        [case],
+        parse_controllers("off,oracle"),
+        tmp_path,
+        lambda: PoolExecutor(1),
+        identity={"matrix": "smoke", "sample": None},
+    )
+    row = next(r for r in result.rows if r["controller"] == "oracle")
+    sc, params = build_case(case, "smoke")
+    direct = run_oracle(params, sc, 0.97, True, True).series
+    assert row["stopping_distance_m"] == round(direct.stopping_distance_m, 3)
+    with pytest.raises(MatrixError, match="oracle has no calibration"):
+        parse_controllers("off,oracle:x.toml")

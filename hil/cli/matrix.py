@@ -98,8 +98,8 @@ def add_subparser(sub: Any) -> None:
     p.add_argument(
         "--controller",
         default="off,paper,adaptive,ideal",
-        help="comma-separated controllers, each NAME or paper:CALIBRATION_FILE "
-        "(default off,paper,adaptive,ideal)",
+        help="comma-separated controllers (off, paper, adaptive, ideal, oracle), each NAME "
+        "or, for paper and adaptive, NAME:CALIBRATION_FILE (default off,paper,adaptive,ideal)",
     )
     p.add_argument("--list-cases", action="store_true", help="print the cases and stop")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")

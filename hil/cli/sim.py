@@ -81,7 +81,7 @@ def main(args: argparse.Namespace) -> int:
         core = make_controller(args.controller, sc, args.calibration)
         assert isinstance(core, PaperController)
         log = TickLog(core)
-        res, metrics = simulate(sc, params, args.controller, instance=log, plant_hook=log.attach)
+        res, metrics = simulate(sc, params, args.controller, instance=log)
     else:
         res, metrics = simulate(sc, params, args.controller, args.calibration)
     print(f"scenario {sc.name}: {sc.description}")

@@ -1,6 +1,6 @@
-"""The --controller list: `off,paper,adaptive,ideal`, each name optionally
-`:CALIBRATION_FILE` (only `paper` and `adaptive` have a calibration), e.g.
-`off,paper,adaptive:tuned.toml`."""
+"""The --controller list: `off,paper,adaptive,ideal` and the study controller
+`oracle` (hil.offline), each name optionally `:CALIBRATION_FILE` (only `paper` and
+`adaptive` have a calibration), e.g. `off,paper,adaptive:tuned.toml,oracle`."""
 
 from __future__ import annotations
 

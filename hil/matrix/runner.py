@@ -16,7 +16,14 @@ from firmware.calibration import Calibration
 from hil.matrix.build import build_case, radii_text
 from hil.matrix.cases import Case
 from hil.metrics import compute_metrics
-from hil.offline import CORE_CONTROLLERS, RunResult, ValveController, run, run_description
+from hil.offline import (
+    CORE_CONTROLLERS,
+    RunResult,
+    ValveController,
+    make_controller,
+    run,
+    run_description,
+)
 from hil.paper_controller import core_controller
 from plant_sim.params import WagonParams
 from plant_sim.scenario import Scenario
@@ -77,11 +84,11 @@ def _metrics(
 
 
 def _controller(ctl: ControllerRun, sc: Scenario) -> ValveController | None:
-    if ctl.name == "off":
-        return None
     if ctl.name in CORE_CONTROLLERS:
         return core_controller(ctl.name, sc, ctl.calibration)
-    raise ValueError(f"controller {ctl.name!r} cannot run as a valve controller")
+    if ctl.name == "ideal":
+        raise ValueError("the ideal reference runs once per case (run_ideal), not as a controller")
+    return make_controller(ctl.name, sc)
 
 
 def run_ideal(task: IdealTask) -> IdealOutcome:
