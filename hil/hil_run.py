@@ -410,6 +410,14 @@ def run_hil_fault(st: HilSettings) -> tuple[int, dict[str, Any]]:
             if killed_at is None and t_sim >= kill.get("at"):
                 fw.kill()  # SIGKILL: no safe-state frame, no statistics: a crash
                 fw_exits.append(fw.wait())
+                # The watch's Sync time trails the plant (the bus listener has its own
+                # thread, and a lockstep plant runs many times faster than real time):
+                # the kill takes effect later in plant time than t_sim. Without the
+                # firmware's answers the plant advances one tick per command timeout,
+                # so half of one later the watch has caught up with it: the restart
+                # then comes `restart` s after the firmware's last answer.
+                time.sleep(st.fault_command_timeout_s / 2)
+                t_sim = syncs.t
                 killed_at = t_sim
                 events.append({"event": "kill", "plant_time_s": t_sim})
                 if "restart" not in kill.params:
