@@ -331,6 +331,7 @@ def test_c_firmware_stops_when_the_bus_goes_away(c_out: Path) -> None:
 
 
 def test_reduced_fault_campaign_with_the_c_firmware(c_out: Path) -> None:
+    from can_dbc import SYNC_PERIOD_S
     from hil import campaign
 
     summary = json.loads((c_out / "campaign" / "faults.json").read_text())
@@ -346,6 +347,14 @@ def test_reduced_fault_campaign_with_the_c_firmware(c_out: Path) -> None:
     flood = next(r for r in rows if r["fault"].startswith("flood"))
     fw = json.loads((Path(flood["run_dir"]) / "firmware_stats.json").read_text())
     assert fw["firmware"] == "c" and sum(fw["rejected"].values()) > 100
+    # The killed firmware stays away `restart` s of plant time: the lockstep plant sends
+    # a Sync every SYNC_PERIOD_S of it, so at least that many go unanswered before the
+    # restarted firmware answers. (A restart counted from the runner's Sync watch, which
+    # trails the plant, came after 2: the C firmware starts again within a tick.)
+    kill = next(r for r in rows if r["fault"].startswith("kill"))
+    restart_s = float(kill["fault"].split("restart=")[1])
+    plant = json.loads((Path(kill["run_dir"]) / "plant_stats.json").read_text())
+    assert plant["missed_commands"] >= round(restart_s / SYNC_PERIOD_S), plant
 
 
 def test_unknown_firmware_is_one_error_line(tmp_path: Path) -> None:
