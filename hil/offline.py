@@ -9,8 +9,8 @@ valves, every wheelset at min(demand, peak adhesion)), `paper` and `adaptive` (t
 firmware core, through the same input conversion as the firmware process, with
 firmware/calibration/paper.toml and with the default calibration), and `oracle`, a
 study controller and the one exception to "never on plant truth": the truth oracle
-of hil/truth_oracle.py, which reads the plant's rail, peak adhesion and cylinder
-pressures and holds each bogie just below the pressure its peak takes (0.97 of it),
+of hil/truth_oracle.py (`study_oracle`), which reads the plant's rail, peak adhesion
+and cylinder pressures and holds each bogie just below the pressure its peak takes,
 with the valves' 10-30 ms fill pulses: what a WSP that knew the rail would reach with
 these valves, the tick and the safety timer.
 """
@@ -165,9 +165,9 @@ def make_controller(
     if name == "adaptive":
         return AdaptiveController.from_scenario(sc, calibration)
     if name == "oracle":
-        from hil.truth_oracle import TruthOracle  # it runs its stops through run()
+        from hil.truth_oracle import study_oracle  # it runs its stops through run()
 
-        return TruthOracle(pulses=True)
+        return study_oracle()
     return None
 
 

@@ -36,6 +36,7 @@ from plant_sim.params import WagonParams
 from plant_sim.plant import BAR, Plant
 from plant_sim.scenario import Scenario
 
+MARGIN = 0.97  # default fraction of p* held below (p* is the quasi-static balance)
 FIRST_STEP_PA = 0.0  # before a fill tick has been seen: fill, and see its step
 MIN_STEP_PA = 0.005 * BAR  # a smaller rise is not taken for a step
 
@@ -46,7 +47,7 @@ class TruthOracle:
     tick_period_s = SYNC_PERIOD_S
 
     def __init__(
-        self, margin: float = 0.97, safety_timer: bool = True, pulses: bool = False
+        self, margin: float = MARGIN, safety_timer: bool = True, pulses: bool = False
     ) -> None:
         cal = load_calibration(DEFAULT_PATH)
         self.margin = margin
@@ -121,9 +122,15 @@ class TruthOracle:
 def run_oracle(
     params: WagonParams,
     sc: Scenario,
-    margin: float = 0.97,
+    margin: float = MARGIN,
     safety_timer: bool = True,
     pulses: bool = False,
 ) -> RunResult:
     """One stop under `TruthOracle`."""
     return run(params, sc, TruthOracle(margin, safety_timer, pulses))
+
+
+def study_oracle() -> TruthOracle:
+    """The study controller `oracle` of wsp sim and wsp matrix (hil.offline): the
+    oracle with the valves' fill pulses, at MARGIN of the peak, with the safety timer."""
+    return TruthOracle(MARGIN, safety_timer=True, pulses=True)

@@ -26,7 +26,7 @@ from hil.matrix.errors import MatrixError  # noqa: E402
 from hil.matrix.spec import load_matrix  # noqa: E402
 from hil.metrics import compute_metrics  # noqa: E402
 from hil.offline import run  # noqa: E402
-from hil.truth_oracle import run_oracle  # noqa: E402
+from hil.truth_oracle import MARGIN, run_oracle  # noqa: E402
 
 
 def _rows(path: Path) -> dict[tuple[str, str], dict[str, str]]:
@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--case", action="append", default=[], help="case id (repeat)")
     ap.add_argument("--results", type=Path, help="a wsp matrix results.csv, for off/adaptive")
     ap.add_argument("--no-safety-timer", action="store_true", help="holds without limit")
-    ap.add_argument("--margin", type=float, default=0.97, help="fraction of p* held below")
+    ap.add_argument("--margin", type=float, default=MARGIN, help="fraction of p* held below")
     ap.add_argument(
         "--pulses", action="store_true", help="fills may end after 10-30 ms (ValveCommand PulseN)"
     )
