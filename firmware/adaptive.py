@@ -130,6 +130,24 @@ readings out on a third of the ticks) its wheels lock; holding neither vents nor
 on a reading the bogie does not have.  The safety timer still counts these ticks out
 of fill (and the hold's fill tick before it applies); a faulty wheelset, or one
 missing longer than its speed is held, still makes its bogie passive.
+Power-up probe.  At power-up the core cannot tell a standing wagon from one moving with
+every wheel locked: a board that restarts during a brake on low rail (a brown-out, a
+watchdog reset) finds the full application on, every encoder without a pulse, v_est 0,
+and would stay below its cut-off while the wheels slide locked to standstill.  So the
+probe is decided on the first tick that either measures a speed or bounds every
+wheelset's speed below the cut-off (firmware.wheel_speed, "Seeding"): a wagon that
+rolls with all six wheelsets measured and agreeing within twice the wear band, v_est at
+least the cut-off, needs none; otherwise the first bogie with both wheelsets ready
+releases (its pressure estimate taken as the full application) until the estimate
+reads empty, within half a table step, and ``PROBE_SPIN_TICKS`` ticks more, once per
+power-up.  Its wheels, unbraked, then turn at the wagon's speed and v_est takes it
+(v_est may rise at any rate); the other bogies meanwhile fill below the cut-off, and
+above it modulate on the creep that speed gives them (a locked wheelset reads 100 %).
+On a standing wagon the probe costs one bogie's brake for about 3 s and the air to
+fill its cylinder again; the other two hold the wagon.  It ends by the estimate, not
+on the first speed: a wheel still turning down to its lock at power-up also gives a
+speed above the cut-off, which v_est then follows down.
+
 The creep target starts at ``target_init`` and finds the adhesion peak itself: under
 the stepped re-application the brake force only grows, so a wheelset that runs away
 (the deceleration rule) at creep c has passed the peak: the target drops to c (not
@@ -137,25 +155,28 @@ below ``target_min``); while the bogie re-applies stably within a quarter of its
 the target climbs by ``target_rise`` per tick (up to ``target_max``).  So it settles
 just under the creep at which the wheels start to run away: the peak.
 
-What it cannot do: it learns nothing while the wagon accelerates or brakes, so a brake
-right after power-up runs on the loaded (or unit) factors with the band allowed for;
-a radius beyond the band is clamped, not corrected; it cannot see a common radius
-error of all six wheelsets (a v_est scale error: bands and cut-off shift by it); its
-pressure estimate is a model of the valves, not a measurement (above); and the
+What it cannot do: the power-up probe trusts the probed bogie's valves and model (a dump
+valve that does not open leaves that bogie braked and the reference unknown, as without
+the probe), and takes six wheelsets that agree at power-up for a rolling wagon, also
+when they all slide together; it learns nothing while the wagon accelerates or brakes,
+so a brake right after power-up runs on the loaded (or unit) factors with the band
+allowed for; a radius beyond the band is clamped, not corrected; it cannot see a common
+radius error of all six wheelsets (a v_est scale error: bands and cut-off shift by it);
+its pressure estimate is a model of the valves, not a measurement (above); and the
 anticipation takes a runaway for the rail, so one bogie's slide of its own (a wheel
-defect) costs the others ``anticipate`` release ticks and a slow re-application.  It
-does not know which way the wagon runs, so it releases every other bogie at once,
-also one that has already passed the spot.  And it cannot tell every wheelset sliding
-slowly together from the wagon's own deceleration: v_est follows the fastest wheel
-down within the modulating bound (``amin_dt_mod``, 0.8 m/s^2, against the 0.2-0.3 that
-an empty wagon on the lowest rail decelerates), every creep then reads small, and the
-bogies hold with their wheels deep in the slide.  On beyond-programme's
-ca1945585348 (empty, degraded*0.4, 140 km/h) the six wheelsets creep 6-34 % for about
-35 s while v_est reads up to 30 % below the wagon, 56 % near the stop (`wsp sim --scenario
-beyond-programme:ca1945585348 --ticks F.csv`, v_est_mps against v_mps).  A bound
-taken from the deceleration before the first runaway does not mend it: on rail that
-comes back it holds v_est above every rolling wheel (measured over both matrices:
-stops up to 1.26-2.06 x WSP-off's; docs/physics.md, "Every wheelset sliding together").
+defect) costs the others ``anticipate`` release ticks and a slow re-application. It does
+not know which way the wagon runs, so it releases every other bogie at once, also one
+that has already passed the spot. And it cannot tell every wheelset sliding slowly
+together from the wagon's own deceleration: v_est follows the fastest wheel down within
+the modulating bound (``amin_dt_mod``, 0.8 m/s^2, against the 0.2-0.3 that an empty
+wagon on the lowest rail decelerates), every creep then reads small, and the bogies hold
+with their wheels deep in the slide. On beyond-programme's ca1945585348 (empty,
+degraded*0.4, 140 km/h) the six wheelsets creep 6-34 % for about 35 s while v_est reads
+up to 30 % below the wagon, 56 % near the stop (`wsp sim --scenario
+beyond-programme:ca1945585348 --ticks F.csv`, v_est_mps against v_mps). A bound taken
+from the deceleration before the first runaway does not mend it: on rail that comes back
+it holds v_est above every rolling wheel (measured over both matrices: stops up to
+1.26-2.06 x WSP-off's; docs/physics.md, "Every wheelset sliding together").
 """
 
 from __future__ import annotations
@@ -213,6 +234,13 @@ DEEP_SLIDE = Q16_ONE >> 1
 # would hold v_est above the wagon and read creep that grows on every wheelset; with
 # one, about 0.77, within it (module doc, "Speed reference").
 FULL_BOUND_BOGIES = 2
+# Release ticks of a bogie's power-up probe after its pressure estimate reads empty: a
+# wheelset of an empty wagon on the lowest rail (about 2 % of its 56 kN at the rail,
+# 90 kg m^2, R 0.46 m) spins up past the 3 km/h cut-off in about 0.3 s, and a turning
+# wheel has a measured speed two readings after its first new edge (firmware.
+# wheel_speed, "Seeding"): 5 ticks.
+PROBE_SPIN_TICKS = 5
+PROBE_UNDECIDED = N_BOGIES + 1  # probe_bogie after reset: the probe is not decided yet
 
 
 def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
@@ -269,6 +297,7 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
         if st.factor_status != 0:
             faults |= FACTORS_REJECTED
 
+    probed = probe_turn(st)  # uint8, the bogie under the power-up probe, or N_BOGIES
     bogie_state = out.bogie_state
     no_cmd = out.no_cmd
     nc_cmd = out.nc_cmd
@@ -276,13 +305,14 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
         faults |= NOT_READY
         b = 0
         while b < N_BOGIES:
-            bogie_state[b] = BOGIE_FILL
-            no_cmd[b] = 0
-            nc_cmd[b] = 0
+            mode = BOGIE_RELEASE if b == probed else BOGIE_FILL
+            bogie_state[b] = mode
+            no_cmd[b] = 1 if mode == BOGIE_RELEASE else 0
+            nc_cmd[b] = no_cmd[b]
             out.pulse_ms[b] = 0
             st.pulse[b] = 0
-            st.prev_mode[b] = BOGIE_FILL
-            track_pressure(st, b, BOGIE_FILL)
+            st.prev_mode[b] = mode
+            track_pressure(st, b, mode)
             b += 1
     else:
         active = 0 if v_est < st.cutoff else 1
@@ -321,6 +351,10 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
                 mode = BOGIE_HOLD
                 if st.step_count[b] < STEP_MAX:
                     st.step_count[b] += 1
+            elif b == probed:
+                mode = BOGIE_RELEASE
+                st.mod_active[b] = 0
+                st.prevent[b] = 0
             else:
                 was_full = at_full_application(st, b)
                 mode = anticipate(st, b, modulate(st, b, creep, dv_est, lim, active), was_full)
@@ -343,12 +377,73 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
             track_pressure(st, b, mode)
             b += 1
 
+    if probed < N_BOGIES:
+        probe_advance(st, probed)
     finish(st, out, faults, v_est, viol_before, amin)
 
 
 def at_full_application(st: CoreState, b: int) -> int:
     """1 if bogie b is at the full application and not modulating, else 0."""
     return 1 if st.mod_active[b] == 0 and st.p_est[b] >= st.p_end else 0
+
+
+def probe_turn(st: CoreState) -> int:
+    """The bogie under the power-up probe this tick (module doc, "Power-up probe"), or
+    N_BOGIES for none.  The probe is decided on the first tick that either measures a
+    speed (v_est ready) or has every wheelset's reading bound its speed below the
+    cut-off: no probe if every wheelset was measured, their speeds agree within the
+    wear band and v_est is at least the cut-off (the wagon rolls without a slide);
+    else the first bogie with both wheelsets ready, its pressure estimate taken as the
+    full application (the brake and the valves' fallback may have filled it)."""
+    b = st.probe_bogie
+    if b != PROBE_UNDECIDED:
+        return b
+    speed = st.speed
+    j = 0
+    if st.v_est_ready == 0:
+        while j < N_WHEELSETS:
+            if st.ready[j] == 0 or speed[j] >= st.cutoff:
+                return N_BOGIES  # not yet: a wheelset still has no bound below the cut-off
+            j += 1
+    elif st.v_est >= st.cutoff:
+        lo = I32_MAX
+        hi = 0
+        n = 0
+        while j < N_WHEELSETS:
+            s = speed[j]
+            if st.fresh[j] != 0 and st.faulty[j] == 0:
+                n += 1
+            if s < lo:
+                lo = s
+            if s > hi:
+                hi = s
+            j += 1
+        # Two wheelsets at the band's opposite edges read 2 x band apart.
+        if n == N_WHEELSETS and (hi - lo) * WHEEL_FACTOR_ONE <= 2 * st.factor_band * hi:
+            st.probe_bogie = N_BOGIES
+            return N_BOGIES
+    b = 0
+    while b < N_BOGIES:
+        if st.ready[2 * b] != 0 and st.ready[2 * b + 1] != 0:
+            st.probe_bogie = b
+            st.probe_run = 0
+            st.p_est[b] = st.p_full
+            return b
+        b += 1
+    st.probe_bogie = N_BOGIES
+    return N_BOGIES
+
+
+def probe_advance(st: CoreState, b: int) -> None:
+    """After bogie b's probe tick: once its pressure estimate is within half a table
+    step of empty, PROBE_SPIN_TICKS more release ticks, and the probe is over."""
+    if st.probe_run == 0:
+        if st.p_est[b] <= st.p_seg >> 1:
+            st.probe_run = 1
+        return
+    st.probe_run += 1
+    if st.probe_run > PROBE_SPIN_TICKS:
+        st.probe_bogie = N_BOGIES
 
 
 def awaited(st: CoreState, b: int, unusable: int) -> int:

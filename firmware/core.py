@@ -40,7 +40,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from firmware.adaptive import step_adaptive
+from firmware.adaptive import PROBE_UNDECIDED, step_adaptive
 from firmware.faults import (
     FACTORS_REJECTED,
     N_FAULT_BITS,
@@ -312,6 +312,8 @@ def reset(state: CoreState) -> None:
     st.learn_run = 0
     st.accel_f = 0
     st.clean_run = 0
+    st.probe_bogie = PROBE_UNDECIDED
+    st.probe_run = 0
     j = 0
     while j < N_WHEELSETS:
         st.corr_speed[j] = 0

@@ -93,6 +93,8 @@ _VAR_SCALARS = (
     "learn_ticks",
     "accel_f",
     "clean_run",
+    "probe_bogie",
+    "probe_run",
 )
 _VAR_LISTS = (
     "seeded",
@@ -177,6 +179,10 @@ class CoreVars:
       accel_f         int32  filtered v_est change per tick, Q16.16 x ACCEL_FILTER_GAIN
       clean_run       uint8  consecutive ticks with every reading valid (saturating at
                              255; 0 after init and reset)
+      probe_bogie     uint8  the bogie whose turn it is in the power-up probe
+                             (firmware.adaptive, "Power-up probe"); N_BOGIES: over
+      probe_run       uint8  0: that bogie's probe has not begun; 1: it vents toward
+                             an empty cylinder; 2..: ticks since the estimate said empty
     per bogie b:
       mod_active[b]   uint8  the bogie is modulating (from a release until the pressure
                              estimate is back at the full application)
@@ -237,6 +243,8 @@ class CoreVars:
         self.learn_ticks: int = 0
         self.accel_f: int = 0
         self.clean_run: int = 0
+        self.probe_bogie: int = 0
+        self.probe_run: int = 0
         self.mod_active: list[int] = [0] * N_BOGIES
         self.step_count: list[int] = [0] * N_BOGIES
         self.target: list[int] = [0] * N_BOGIES

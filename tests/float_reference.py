@@ -392,6 +392,8 @@ class FloatAdaptive(FloatCore):
         self.rail_back = [False] * 3  # the rail came back: quick steps to the full
         self.pulse = [0] * 3  # ms of this tick's fill before the bogie holds (0: the tick)
         self.near = False  # a comparison lay within EPS of its threshold (tests stop there)
+        self.probe: int | None = None  # the power-up probe's bogie; 3: over; None: undecided
+        self.probe_run = 0  # 0: venting toward empty; then ticks since it read empty
 
     CREEP_EPS = 5e-4  # creep (1 = 100 %): fixed-point creep error is below 2e-4
     DV_EPS = 5e-4  # m/s per tick: fixed-point speed change error is below 2e-4
@@ -447,12 +449,14 @@ class FloatAdaptive(FloatCore):
         self._near(ve, self.p.learn_speed_min_kmh / 3.6, self.CREEP_EPS)
         self._near(abs(self.accel_f), self.p.learn_accel_max_mps2 * self.tick_s, self.DV_EPS)
         self._learn(ve, measured)
+        probed = self._probe_turn(measured)
         if not self.v_ready:
-            out.modes = [BOGIE_FILL] * 3
-            self.prev_mode = [BOGIE_FILL] * 3
+            out.modes = [BOGIE_RELEASE if b == probed else BOGIE_FILL for b in range(3)]
+            self.prev_mode = list(out.modes)
             self.pulse = [0] * 3
             for b in range(3):
-                self._track(b, BOGIE_FILL)
+                self._track(b, out.modes[b])
+            self._probe_advance(probed)
             return out
         learned_margin = self.learned or self.learn_n >= 4
         margin = (p.learned_margin_pct if learned_margin else p.factor_band_pct) / 100.0
@@ -471,6 +475,8 @@ class FloatAdaptive(FloatCore):
             elif awaited:  # a reading missing while modulating: hold until it is back
                 m = BOGIE_HOLD
                 self.steps[b] = min(255, self.steps[b] + 1)
+            elif b == probed:
+                m, self.mod[b], self.prevent[b] = BOGIE_RELEASE, False, 0
             else:
                 at_full = not self.mod[b] and self.p_est[b] >= self.model.full - self.model.seg / 2
                 m = self._anticipate(
@@ -488,7 +494,48 @@ class FloatAdaptive(FloatCore):
             out.modes[b] = m
             self.prev_mode[b] = m
             self._track(b, m)
+        self._probe_advance(probed)
         return out
+
+    def _probe_turn(self, measured: list[bool]) -> int:
+        """The bogie under the power-up probe (3: none).  Decided on the first tick that
+        measures a speed or bounds every wheelset's below the cut-off: none if all six
+        were measured and agree within twice the wear band at or above the cut-off,
+        else the first bogie with both wheelsets ready, taken as at the full
+        application."""
+        if self.probe is not None:
+            return self.probe
+        band = self.p.factor_band_pct / 100.0
+        if not self.v_ready:
+            for j in range(6):
+                self._near(self.speed[j], self.cutoff, self.CREEP_EPS)
+            if not all(self.ready) or max(self.speed) >= self.cutoff:
+                return 3
+        elif self.v_est >= self.cutoff:
+            hi, lo = max(self.speed), min(self.speed)
+            self._near(hi - lo, 2 * band * hi, self.CREEP_EPS)
+            if all(measured) and hi - lo <= 2 * band * hi:
+                self.probe = 3
+                return 3
+        for b in range(3):
+            if self.ready[2 * b] and self.ready[2 * b + 1]:
+                self.probe, self.probe_run, self.p_est[b] = b, 0, self.model.full
+                return b
+        self.probe = 3
+        return 3
+
+    def _probe_advance(self, b: int) -> None:
+        """After the probe's tick: 5 more release ticks once its estimate reads empty."""
+        if b >= 3:
+            return
+        if self.probe_run == 0:
+            self._near(self.p_est[b], self.model.seg / 2, self.PRESS_EPS)
+            if self.p_est[b] <= self.model.seg / 2:
+                self.probe_run = 1
+            return
+        self.probe_run += 1
+        if self.probe_run > 5:
+            self.probe = 3
 
     def _anticipate(self, b: int, mode: int, at_full: bool) -> int:
         """A runaway from the full application arms anticipate_release_ticks release

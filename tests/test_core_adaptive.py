@@ -10,6 +10,7 @@ learning target mean_k(raw_k) / raw_j is (R_j / R_cal) * mean_k(R_cal / R_k).
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 
 from float_reference import AdaptiveParams, EncoderSim, FloatAdaptive, latch_into
@@ -25,6 +26,7 @@ from firmware.faults import (
     WHEEL_FAULTY_MASK,
 )
 from firmware.fixed import WHEEL_FACTOR_ONE
+from firmware.slide_logic import BOGIE_FILL, BOGIE_RELEASE
 from firmware.state import CoreInputs, CoreOutputs, CoreState
 from plant_sim.params import WagonParams
 from plant_sim.scenario import Scenario
@@ -662,7 +664,6 @@ def test_a_runaway_two_ticks_after_a_slow_step_doubles_the_next_first_spacing() 
     half the 1.5 % minimum target): a runaway, so RELEASE, p_slip = p_est, and the
     first slow step will wait 2 x 16 = 32 hold ticks, capped at near_max (30)."""
     from firmware.adaptive import modulate
-    from firmware.slide_logic import BOGIE_RELEASE
 
     st, creep = _runaway_state(2.0)
     st.mod_active[0], st.filled[0], st.step_count[0], st.near_hold[0] = 1, 1, 2, 16
@@ -905,3 +906,187 @@ def test_a_release_pulse_is_watched_on_while_it_turns_the_wheel() -> None:
 
     assert decide(+0.02) == BOGIE_HOLD
     assert decide(-0.02) == BOGIE_RELEASE
+
+
+# --- the power-up probe ------------------------------------------------------------------------
+
+P_ATM = 1.01325  # bar absolute
+
+
+def _iso_vent_time_s(p_from_g: float, p_to_g: float, volume_l: float, c: float, b: float) -> float:
+    """Seconds for a cylinder of ``volume_l`` behind a valve of ISO 6358 conductance
+    ``c`` (dm^3/(s bar)) and critical ratio ``b`` to vent from ``p_from_g`` to
+    ``p_to_g`` (bar gauge): dp/dt = -p phi(p_atm / p) c / V, integrated in 10 us steps."""
+    p, t, h = p_from_g + P_ATM, 0.0, 1e-5
+    while p > p_to_g + P_ATM:
+        r = P_ATM / p
+        phi = 1.0 if r <= b else math.sqrt(max(0.0, 1.0 - ((r - b) / (1.0 - b)) ** 2))
+        p -= p * phi * c / volume_l * h
+        t += h
+    return t
+
+
+def _standstill_power_up(ticks: int) -> list[list[int]]:
+    """The bogie states of ``ticks`` ticks from power-up on a standing wagon: every
+    reading valid, no pulse ever."""
+    st = init(adaptive_cal(), debug=True)
+    inp, out = CoreInputs(), CoreOutputs()
+    modes = []
+    for k in range(ticks):
+        for j in range(6):
+            inp.pulse_count[j] = 100 * j
+            inp.edge_time_us[j] = 1000 * j
+            inp.sample_time_us[j] = (k * 100_000 + 50_000 + 7 * j) & 0xFFFFF
+            inp.valid[j] = 1
+        step(st, inp, out)
+        modes.append(list(out.bogie_state))
+    assert st.width_violations == 0
+    return modes
+
+
+def test_a_standstill_power_up_vents_bogie_1_to_empty_once_and_fills_the_others() -> None:
+    cal = adaptive_cal()
+    # Half a table step of the full application (3.6 / 16 / 2 bar) is "empty", then
+    # five more ticks: the release lasts the vent time of bogie 1's 16 L through the
+    # NC valve, rounded up to ticks, plus 5.
+    empty = cal.cylinder_full_bar_g / 32.0
+    t_vent = _iso_vent_time_s(
+        cal.cylinder_full_bar_g, empty, cal.cylinder_volume_l[0],
+        cal.nc_valve_conductance_dm3_s_bar, cal.valve_critical_ratio,
+    )  # fmt: skip
+    expected = math.ceil(t_vent / cal.tick_period_s) + 5
+    modes = _standstill_power_up(120)
+    released = [k for k, m in enumerate(modes) if m[0] == BOGIE_RELEASE]
+    assert released == list(range(1, 1 + len(released))), released  # one run, from tick 1
+    assert abs(len(released) - expected) <= 1, (len(released), expected, t_vent)
+    assert all(m[1] == BOGIE_FILL and m[2] == BOGIE_FILL for m in modes)
+    assert all(m[0] == BOGIE_FILL for m in modes[released[-1] + 1 :])
+
+
+def test_a_power_up_on_rolling_wheels_that_agree_within_the_band_never_probes() -> None:
+    # Coasting at 20 m/s on wheels 2.9 % small and 2.9 % large (nearly the band's
+    # opposite edges): the speeds agree within twice the band.
+    radii = (R_CAL * 0.971, R_CAL * 1.029, R_CAL, R_CAL, R_CAL, R_CAL)
+    encs, n = coast(radii, 20.0, 3.0)
+    st = init(adaptive_cal(), debug=True)
+    inp, out = CoreInputs(), CoreOutputs()
+    for k in range(n):
+        latch_into(encs, inp, [0.097 + k * TICK] * 6)
+        step(st, inp, out)
+        assert list(out.bogie_state) == [BOGIE_FILL] * 3, k
+
+
+def test_a_power_up_on_a_wheel_beyond_twice_the_band_probes_bogie_1() -> None:
+    radii = (R_CAL * 0.965, R_CAL * 1.035, R_CAL, R_CAL, R_CAL, R_CAL)  # 7 % apart
+    encs, n = coast(radii, 20.0, 3.0)
+    st = init(adaptive_cal(), debug=True)
+    inp, out = CoreInputs(), CoreOutputs()
+    first = None
+    for k in range(n):
+        latch_into(encs, inp, [0.097 + k * TICK] * 6)
+        step(st, inp, out)
+        if first is None and out.bogie_state[0] == BOGIE_RELEASE:
+            first = k
+        assert out.bogie_state[1] == BOGIE_FILL and out.bogie_state[2] == BOGIE_FILL
+    assert first == 2  # the first tick with measured speeds
+
+
+@hs.composite
+def locked_power_ups(draw: hs.DrawFn) -> tuple[float, list[int], int]:
+    """(wagon speed m/s at power-up, the tick each wheelset starts to spin up, ticks)."""
+    return (
+        draw(hs.floats(3.0, 38.0)),
+        draw(hs.lists(hs.integers(3, 60), min_size=6, max_size=6)),
+        draw(hs.integers(40, 100)),
+    )
+
+
+@given(locked_power_ups())
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_power_up_with_every_wheel_locked_follows_the_float_reference(
+    run: tuple[float, list[int], int],
+) -> None:
+    v0, spin, n = run
+    cal = adaptive_cal(safety_timer_s=20.0, no_recovery_time_s=20.0, zero_time_s=20.0)
+    st = init(cal, debug=True)
+    ref = FloatAdaptive((R_CAL,) * 6, PPR, params_of(cal))
+    encs = [
+        EncoderSim(R_CAL, PPR, clock_offset_us=131_071 * j, count_offset=700 * j, phase=0.13 * j)
+        for j in range(6)
+    ]
+    for k in range(1, n + 2):
+        v = max(0.0, v0 - 0.05 * k)
+        for j in range(6):
+            creep = 1.0 if k < spin[j] else max(0.02, 1.0 - 0.2 * (k - spin[j]))
+            encs[j].drive_to(k * TICK, v * (1.0 - creep))
+    inp, out = CoreInputs(), CoreOutputs()
+    whole = True  # every bogie compared (until a comparison lies near a threshold)
+    probe_ticks = 0
+    for k in range(n):
+        feed_tick(encs, inp, [], k)
+        step(st, inp, out)
+        f = ref.step(inp.pulse_count, inp.edge_time_us, inp.sample_time_us, inp.valid)
+        if k == 1:  # every bound below the cut-off on the first tick after the seed
+            assert out.bogie_state[0] == BOGIE_RELEASE
+        assert abs(out.v_est / 65536.0 - f.v_est) < 2e-3, k
+        if ref.near or out.faults & (WHEEL_FAULTY_MASK | SAFETY_TIMER):
+            whole = False
+        if whole:
+            assert list(out.bogie_state) == f.modes, (k, list(out.bogie_state), f.modes)
+        # The probed bogie's release depends on its own pressure estimate alone, so the
+        # two agree on it to the probe's end whatever the other bogies decide.
+        if f.modes[0] == BOGIE_RELEASE and ref.probe == 0 or st.probe_bogie == 0:
+            assert out.bogie_state[0] == f.modes[0] == BOGIE_RELEASE, k
+            assert (st.probe_bogie == 0) == (ref.probe == 0), k
+            probe_ticks += 1
+    assert st.width_violations == 0
+    assert st.probe_bogie == ref.probe == 3 and probe_ticks > 20
+
+
+class _KilledAndRestarted:
+    """The adaptive board killed at tick ``kill`` (the valve drivers' fallback: both
+    valves de-energised, the brake applies) and restarted ``outage`` ticks later from
+    init, its diameter factors loaded as from non-volatile memory."""
+
+    def __init__(self, inner, kill: int, outage: int) -> None:  # type: ignore[no-untyped-def]
+        self.inner, self.kill, self.restart = inner, kill, kill + outage
+        self.tick_period_s = inner.tick_period_s
+
+    @property
+    def pulse_ms(self) -> list[int]:
+        return self.inner.pulse_ms  # type: ignore[no-any-return]
+
+    def tick(self, k: int, encoders: object, no_cmd: list[int], nc_cmd: list[int]) -> None:
+        from firmware.board import Board
+
+        if self.kill <= k < self.restart:
+            no_cmd[:] = nc_cmd[:] = [0, 0, 0]
+            self.inner.board.outputs.pulse_ms[:] = [0, 0, 0]
+            return
+        if k == self.restart:
+            old = self.inner.board
+            self.inner.board = Board(old.calibration)
+            assert load_factors(self.inner.board.state, list(old.state.wheel_factor)) == 0
+        self.inner.tick(k, encoders, no_cmd, nc_cmd)
+
+
+def test_closed_loop_restart_with_every_wheel_locked_brings_the_wheels_back() -> None:
+    """paper-degraded-loaded with the board dead for 1.5 s from 4 s: the full application
+    locks every loaded wheel, and the restarted board reads no speed.  Without the
+    power-up probe it stays below its cut-off and the wheels slide locked to
+    standstill, about as far as with no WSP; with it, bogie 1's vented wheels give
+    the reference and the others are released."""
+    from hil.metrics import compute_metrics
+    from hil.offline import run
+    from hil.paper_controller import AdaptiveController
+    from plant_sim.params import load_params
+    from plant_sim.scenario import load_scenario
+
+    sc = load_scenario("paper-degraded-loaded")
+    params = load_params(sc.wagon)
+    off = run(params, sc, None).series
+    ctl = _KilledAndRestarted(AdaptiveController.from_scenario(sc), 40, 15)
+    m = compute_metrics(run(params, sc, ctl).series, off.stopping_distance_m)
+    # Locked to standstill the stop is within 5 % of WSP-off's and locked ~60 s.
+    assert m["stopping_distance_m"] < 0.8 * off.stopping_distance_m
+    assert m["locked_time_s"] < 10.0

@@ -150,10 +150,16 @@ def test_controller_off_trace_diverges_from_paper() -> None:
 # --------------------------------------------------------------------------- by hand
 
 
-def _hand_trace(codec: Codec, ticks: int, valves: dict[int, int] | None = None) -> list[str]:
+def _hand_trace(
+    codec: Codec, ticks: int, valves: dict[int, int] | None = None, probe: bool = False
+) -> list[str]:
     """A wagon at standstill, lockstep, written line by line as can-utils' candump -L
     writes it: six encoder readings, Sync k, then the firmware's three frames. The
-    controller has no speed at standstill: FILL (all valves 0) on every tick."""
+    controller has no speed at standstill: FILL (all valves 0) on every tick; with
+    ``probe`` (the adaptive logic) bogie 1 releases (NO1 = NC1 = 1) from tick 1 on, its
+    power-up probe (firmware/adaptive.py: every encoder without a pulse bounds its
+    speed below the cut-off from the first reading after the seed, and the probe's
+    release outlasts these traces)."""
     lines: list[str] = []
     t = 1700000000.0
     counters = [0] * 6
@@ -170,9 +176,12 @@ def _hand_trace(codec: Codec, ticks: int, valves: dict[int, int] | None = None) 
             t += 0.0001
         lines.append(f"({t:.6f}) can0 010#{k:02X}00{(100 * k) & 0xFF:02X}000000")
         no1 = (valves or {}).get(k, 0)
+        nc1 = 0
+        if probe and k >= 1:
+            no1 = nc1 = 1
         vc = codec.encode(
             "ValveCommand",
-            {"NO1": no1, "NC1": 0, "NO2": 0, "NC2": 0, "NO3": 0, "NC3": 0, "Tick": k} | NO_PULSES,
+            {"NO1": no1, "NC1": nc1, "NO2": 0, "NC2": 0, "NO3": 0, "NC3": 0, "Tick": k} | NO_PULSES,
             k % 16,
             scaling=False,
         )
@@ -244,7 +253,7 @@ def _hand_trace_with_diagnostics(
     """The standstill hand trace of 10 ticks, by a board that powered up with
     ``raw_factors`` loaded from its NVM (NvmLoad 0 LOADED, learned) and sends its
     diagnostics after its 10th tick (``periodic``: the factors it then reports)."""
-    lines = _hand_trace(codec, 10)
+    lines = _hand_trace(codec, 10, probe=logic == 1)
     power_up = _diag_lines(codec, 1699999999.9, raw_factors, startup=1, nvm=0, logic=logic,
                            learned=1)  # fmt: skip
     # after the ValveCommand answering Sync 9 (the 10th tick): 6 encoders, Sync, command

@@ -232,6 +232,15 @@ ADAPTIVE_RUNS: tuple[Run, ...] = (
         " cut-off and standstill",
         logic="adaptive",
     ),
+    Run(
+        "adaptive-restart-locked",
+        "restart_adaptive",
+        "open-loop integer encoders: power-up on a wagon at 20 m/s with every wheel locked"
+        " (no pulses, readings bound the speeds below the cut-off), the power-up probe"
+        " venting bogie 1, its wheels spinning up (v_est from them), bogies 2 and 3"
+        " released on creep and recovering, the probe's end and the re-application",
+        logic="adaptive",
+    ),
 )
 RUNS = RUNS + ADAPTIVE_RUNS
 
@@ -507,6 +516,50 @@ def synthetic_adaptive_rows(max_ticks: int | None) -> tuple[Calibration, list[tu
     return cal, rows
 
 
+# Adaptive restart run: the board powers up with every wheel locked on a moving wagon.
+RESTART_TICKS = 90
+RESTART_SPIN_TICK = (12, 12, 24, 24, 26, 26)  # tick each wheelset starts to spin up
+
+
+def _restart_vehicle_speed(k: int) -> float:
+    """m/s at tick k: 20 m/s, decelerating at 0.5 m/s^2 (low rail)."""
+    return 20.0 - 0.05 * k
+
+
+def _restart_creep(j: int, k: int) -> float:
+    """Locked until the wheelset's spin-up tick, then to 2 % creep over 5 ticks."""
+    t = k - RESTART_SPIN_TICK[j]
+    if t < 0:
+        return 1.0
+    return max(0.02, 1.0 - 0.98 * t / 5.0)
+
+
+def restart_adaptive_rows(max_ticks: int | None) -> tuple[Calibration, list[tuple[int, ...]]]:
+    cal = synthetic_calibration(DEFAULT_PATH)
+    st = core.init(cal, debug=True)
+    inp, out = CoreInputs(), CoreOutputs()
+    rng = _Lcg(20261217)
+    pitch_um = [2.0 * math.pi * r / SYN_PPR * 1e6 for r in SYN_RADII]
+    encs = [
+        _IntEncoder(SYN_CLOCK_OFFSET[j], SYN_COUNT_OFFSET[j], rng.below(MICRO)) for j in range(N_W)
+    ]
+    n = RESTART_TICKS if max_ticks is None else min(RESTART_TICKS, max_ticks)
+    rows = []
+    for k in range(n):
+        t_k = SYN_T0_US + k * SYN_TICK_US
+        v = _restart_vehicle_speed(k)
+        for j in range(N_W):
+            rate = int(round(v * (1.0 - _restart_creep(j, k)) * 1e6 / pitch_um[j]))
+            encs[j].set_rate(0 if k == 0 else t_k - SYN_TICK_US, rate)
+        for j in range(N_W):
+            t_s = t_k - rng.below(SYN_JITTER_US + 1)
+            reading = [*encs[j].read(t_s), 1]
+            inp.pulse_count[j], inp.edge_time_us[j], inp.sample_time_us[j], inp.valid[j] = reading
+        core.step(st, inp, out)
+        rows.append(row_of(k, inp, out))
+    return cal, rows
+
+
 # --- files -----------------------------------------------------------------------------------
 CAL_FIELDS = tuple(f.name for f in dataclasses.fields(Calibration))
 """Every calibration field, in the dataclass's order (an adaptive run's header lists
@@ -608,6 +661,8 @@ def generate(run: Run, max_ticks: int | None = None) -> list[str]:
         cal, rows = synthetic_rows(limit)
     elif run.kind == "synthetic_adaptive":
         cal, rows = synthetic_adaptive_rows(limit)
+    elif run.kind == "restart_adaptive":
+        cal, rows = restart_adaptive_rows(limit)
     else:
         raise ValueError(f"unknown run kind {run.kind!r}")
     return header(run, cal) + [format_row(r) for r in rows]

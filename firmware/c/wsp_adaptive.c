@@ -49,6 +49,7 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
     uint8_t clean = 1; /* every reading arrived this tick */
     uint32_t n_mod = 0;  /* bogies modulating */
     uint32_t n_full = 0; /* bogies at the full application, not modulating */
+    uint32_t probed;     /* the bogie under the power-up probe, or WSP_N_BOGIES */
     int j;
     int b;
 
@@ -93,16 +94,18 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
         }
     }
 
+    probed = wsp_probe_turn(st);
     if (v->v_est_ready == 0) {
         faults |= WSP_NOT_READY;
         for (b = 0; b < WSP_N_BOGIES; b++) {
-            out->bogie_state[b] = (uint8_t)WSP_BOGIE_FILL;
-            out->no_cmd[b] = 0;
-            out->nc_cmd[b] = 0;
+            uint32_t mode = (b == (int)probed) ? WSP_BOGIE_RELEASE : WSP_BOGIE_FILL;
+            out->bogie_state[b] = (uint8_t)mode;
+            out->no_cmd[b] = (mode == WSP_BOGIE_RELEASE) ? 1u : 0u;
+            out->nc_cmd[b] = out->no_cmd[b];
             out->pulse_ms[b] = 0;
             v->pulse[b] = 0;
-            v->prev_mode[b] = (uint8_t)WSP_BOGIE_FILL;
-            wsp_track_pressure(st, b, WSP_BOGIE_FILL);
+            v->prev_mode[b] = (uint8_t)mode;
+            wsp_track_pressure(st, b, mode);
         }
     } else {
         uint32_t active = (v_est < c->cutoff) ? 0u : 1u;
@@ -143,6 +146,10 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
                 if (v->step_count[b] < WSP_AD_STEP_MAX) {
                     v->step_count[b] = (uint8_t)(v->step_count[b] + 1u);
                 }
+            } else if (b == (int)probed) {
+                mode = WSP_BOGIE_RELEASE;
+                v->mod_active[b] = 0;
+                v->prevent[b] = 0;
             } else {
                 at_full = wsp_at_full(st, b);
                 mode = wsp_anticipate(
@@ -172,7 +179,75 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
         }
     }
 
+    if (probed < (uint32_t)WSP_N_BOGIES) {
+        wsp_probe_advance(st, (int)probed);
+    }
     wsp_finish(st, out, faults, v_est);
+}
+
+uint32_t wsp_probe_turn(wsp_core_state_t *st)
+{
+    wsp_core_vars_t *v = &st->v;
+    const wsp_core_consts_t *c = &st->c;
+    uint32_t b = v->probe_bogie;
+    int j;
+    if (b != WSP_AD_PROBE_UNDECIDED) {
+        return b;
+    }
+    if (v->v_est_ready == 0) {
+        for (j = 0; j < WSP_N_WHEELSETS; j++) {
+            if (v->ready[j] == 0 || v->speed[j] >= c->cutoff) {
+                return WSP_N_BOGIES; /* not yet: a wheelset has no bound below the cut-off */
+            }
+        }
+    } else if (v->v_est >= c->cutoff) {
+        int32_t lo = WSP_I32_MAX;
+        int32_t hi = 0;
+        uint32_t n = 0;
+        for (j = 0; j < WSP_N_WHEELSETS; j++) {
+            int32_t s = v->speed[j];
+            if (v->fresh[j] != 0 && v->faulty[j] == 0) {
+                n++;
+            }
+            if (s < lo) {
+                lo = s;
+            }
+            if (s > hi) {
+                hi = s;
+            }
+        }
+        /* Two wheelsets at the band's opposite edges read 2 x band apart. */
+        if (n == (uint32_t)WSP_N_WHEELSETS &&
+            ((int64_t)hi - lo) * WSP_WHEEL_FACTOR_ONE <= 2 * (int64_t)c->factor_band * hi) {
+            v->probe_bogie = WSP_N_BOGIES;
+            return WSP_N_BOGIES;
+        }
+    }
+    for (b = 0; b < (uint32_t)WSP_N_BOGIES; b++) {
+        if (v->ready[2 * b] != 0 && v->ready[2 * b + 1] != 0) {
+            v->probe_bogie = (uint8_t)b;
+            v->probe_run = 0;
+            v->p_est[b] = c->p_full;
+            return b;
+        }
+    }
+    v->probe_bogie = WSP_N_BOGIES;
+    return WSP_N_BOGIES;
+}
+
+void wsp_probe_advance(wsp_core_state_t *st, int b)
+{
+    wsp_core_vars_t *v = &st->v;
+    if (v->probe_run == 0) {
+        if (v->p_est[b] <= (st->c.p_seg >> 1)) {
+            v->probe_run = 1;
+        }
+        return;
+    }
+    v->probe_run = (uint8_t)(v->probe_run + 1u);
+    if (v->probe_run > WSP_AD_PROBE_SPIN_TICKS) {
+        v->probe_bogie = WSP_N_BOGIES;
+    }
 }
 
 uint32_t wsp_learn(wsp_core_state_t *st, int32_t v_est, uint32_t n_fresh, uint32_t unusable)

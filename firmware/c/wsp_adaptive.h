@@ -21,6 +21,11 @@
 /* Bogies at the full application from which v_est's bound is the full brake's even
  * while another bogie modulates (adaptive.FULL_BOUND_BOGIES). */
 #define WSP_AD_FULL_BOUND_BOGIES 2u
+/* Release ticks of the power-up probe after its bogie's pressure estimate reads empty
+ * (adaptive.PROBE_SPIN_TICKS), and probe_bogie before the probe is decided
+ * (adaptive.PROBE_UNDECIDED). */
+#define WSP_AD_PROBE_SPIN_TICKS 5u
+#define WSP_AD_PROBE_UNDECIDED (WSP_N_BOGIES + 1u)
 
 /* One tick of the adaptive logic: read in, update st, write out. */
 void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
@@ -28,6 +33,14 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
 
 /* Diameter learning on this tick if its conditions hold; FACTOR_OUT_OF_BAND or 0. */
 uint32_t wsp_learn(wsp_core_state_t *st, int32_t v_est, uint32_t n_fresh, uint32_t unusable);
+
+/* The bogie under the power-up probe this tick, or WSP_N_BOGIES (adaptive.probe_turn);
+ * decides the probe on its first tick. */
+uint32_t wsp_probe_turn(wsp_core_state_t *st);
+
+/* After bogie b's probe tick: counts the ticks since its estimate read empty and ends
+ * the probe (adaptive.probe_advance). */
+void wsp_probe_advance(wsp_core_state_t *st, int b);
 
 /* Bogie b's state this tick; updates mod_active, step_count, hold_len, p_slip and
  * target of b. */

@@ -42,6 +42,7 @@ void wsp_core_reset(wsp_core_state_t *st)
     v->factors_learned = learned;
     v->factor_status = status;
     v->learn_ticks = learn_ticks;
+    v->probe_bogie = (uint8_t)WSP_AD_PROBE_UNDECIDED;
     for (b = 0; b < WSP_N_BOGIES; b++) {
         v->target[b] = st->c.target_init;
     }

@@ -101,6 +101,8 @@ typedef struct wsp_core_vars {
     uint16_t learn_ticks;
     int32_t accel_f; /* Q16.16 m/s per tick x 8, filtered */
     uint8_t clean_run; /* consecutive ticks with every reading valid (saturating) */
+    uint8_t probe_bogie; /* the power-up probe's bogie; WSP_N_BOGIES: over */
+    uint8_t probe_run;   /* 0: venting toward empty; 1..: ticks since it read empty */
     uint8_t mod_active[WSP_N_BOGIES];
     uint8_t step_count[WSP_N_BOGIES];
     int32_t target[WSP_N_BOGIES]; /* Q16 creep target */
