@@ -37,7 +37,13 @@ not drag v_est down with them; but not while two bogies are at the full applicat
 full on dry rail beside one at the degraded peak decelerate the wagon past the
 modulating bound, which would hold v_est above every wheel, read creep growing on
 all of them and release bogies on dry rail; their four wheelsets roll, and v_est
-follows them.
+follows them.  Under the modulating bound v_est also falls no faster than the brakes
+can decelerate the wagon at the pressure estimates (``pressure_bound``): the unbraked
+wagon's most (``rest_dec_dt``, running resistance and a climb) plus the full
+application's (``full_dec_dt``) times the mean estimate over the full application.
+Wheelsets that slide together faster than that no longer take v_est down with them;
+the rail coming back raises the bound as the bogies re-apply, and an estimate that
+reads high (an empty wagon's, below) only loosens it.
 
 Cylinder pressure.  The board has no pressure sensor, so the core keeps an estimate per
 bogie, ``p_est`` (Q16 bar gauge), from its own commands and the calibration: a FILL or
@@ -272,6 +278,9 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
         b += 1
     if n_mod != 0 and n_full < FULL_BOUND_BOGIES:
         amin = st.amin_dt_mod  # modulating: the rail is low, so is the deceleration
+        brake = pressure_bound(st)
+        if -brake > amin:
+            amin = -brake  # no faster than the brakes' pressure can decelerate the wagon
     # Corrected speeds; v_max the second fastest until the factors are learned.
     faults = start_tick(st, inputs, out, 1, 1 if st.factors_learned == 0 else 0, amin)
     v_est = st.v_est
@@ -380,6 +389,21 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
     if probed < N_BOGIES:
         probe_advance(st, probed)
     finish(st, out, faults, v_est, viol_before, amin)
+
+
+def pressure_bound(st: CoreState) -> int:
+    """The most the wagon can decelerate at this tick's pressure estimates (Q16.16 m/s
+    per tick, > 0): ``rest_dec_dt`` plus ``full_dec_dt`` times their mean over the full
+    application (module doc, "Speed reference")."""
+    total = 0  # int32: three Q16 pressures of at most p_full
+    b = 0
+    while b < N_BOGIES:
+        total += st.p_est[b]
+        b += 1
+    prod = st.full_dec_dt * total  # int64 < 2**18 * 2**22; both >= 0
+    if st.debug:
+        st.width_violations += violations_i64(prod)
+    return st.rest_dec_dt + prod // (N_BOGIES * st.p_full)  # p_full > 0
 
 
 def at_full_application(st: CoreState, b: int) -> int:

@@ -119,6 +119,13 @@ class Calibration:
     a_min_modulating_mps2: float = -0.8
     """m/s^2, the same while any bogie modulates (the rail is then below the brake's
     demand, and so is the wagon's deceleration)."""
+    a_full_application_mps2: float = 1.2
+    """m/s^2, at least what the full application decelerates the wagon on dry rail: while
+    v_est's bound is the modulating one, it is also at most a_unbraked_max_mps2 plus this
+    times the mean pressure estimate over the full application."""
+    a_unbraked_max_mps2: float = 0.2
+    """m/s^2, at least what the wagon decelerates with no brake (running resistance and
+    a climb)."""
     creep_target_init_pct: float = 4.0
     """%, the adaptive logic's starting creep target (it moves toward the adhesion peak)."""
     creep_target_min_pct: float = 1.5
@@ -215,6 +222,8 @@ _OPTIONAL: tuple[tuple[str, str, str, float, float, str], ...] = (
         -0.01,
         "a negative deceleration, e.g. -0.8",
     ),
+    ("adaptive", "a_full_application_mps2", "float", 0.1, 10.0, "an acceleration, e.g. 1.2"),
+    ("adaptive", "a_unbraked_max_mps2", "float", 0.0, 5.0, "an acceleration, e.g. 0.2"),
     ("adaptive", "creep_target_init_pct", "float", 0.1, 30.0, "percent creep, e.g. 4.0"),
     ("adaptive", "creep_target_min_pct", "float", 0.1, 30.0, "percent creep, e.g. 1.5"),
     ("adaptive", "creep_target_max_pct", "float", 0.1, 30.0, "percent creep, e.g. 12.0"),

@@ -161,6 +161,8 @@ def _init_adaptive(st: CoreState, cal: Calibration) -> None:
     st.learned_ticks = min(0xFFFF, max(1, round(cal.learned_after_s / dt)))
     st.amin_dt_ad = to_fixed(cal.a_min_mps2_adaptive * dt, q)
     st.amin_dt_mod = to_fixed(cal.a_min_modulating_mps2 * dt, q)
+    st.full_dec_dt = to_fixed(cal.a_full_application_mps2 * dt, q)
+    st.rest_dec_dt = to_fixed(cal.a_unbraked_max_mps2 * dt, q)
     st.target_init = to_fixed(cal.creep_target_init_pct / 100.0, q)
     st.target_min = to_fixed(cal.creep_target_min_pct / 100.0, q)
     st.target_max = to_fixed(cal.creep_target_max_pct / 100.0, q)

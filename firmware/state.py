@@ -282,6 +282,8 @@ ADAPTIVE_CONSTANTS = (
     "learned_ticks",
     "amin_dt_ad",
     "amin_dt_mod",
+    "full_dec_dt",
+    "rest_dec_dt",
     "target_init",
     "target_min",
     "target_max",
@@ -347,6 +349,9 @@ class CoreState(CoreVars):
       learned_ticks   uint16 learning updates after which the factors count as learned
       amin_dt_ad      int32  Q16.16 m/s per tick, the adaptive v_est deceleration bound
       amin_dt_mod     int32  Q16.16 m/s per tick, the same while a bogie modulates
+      full_dec_dt     int32  Q16.16 m/s per tick (> 0), the full application's most
+                             deceleration (the pressure bound of firmware.adaptive)
+      rest_dec_dt     int32  Q16.16 m/s per tick (>= 0), the unbraked wagon's most
       target_init, target_min, target_max  int32 Q16 creep target and its bounds
       target_rise     int32  Q16 per tick, climb of the target while stable
       slide_dv        int32  Q16.16 m/s per tick (> 0), wheel-below-vehicle decel limit
@@ -426,6 +431,8 @@ class CoreState(CoreVars):
         self.learned_ticks: int = 0
         self.amin_dt_ad: int = 0
         self.amin_dt_mod: int = 0
+        self.full_dec_dt: int = 0
+        self.rest_dec_dt: int = 0
         self.target_init: int = 0
         self.target_min: int = 0
         self.target_max: int = 0

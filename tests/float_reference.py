@@ -284,6 +284,8 @@ class AdaptiveParams:
     break_pulse_ms: int = 0
     pulse_above_pct: float = 0.0
     a_min_modulating_mps2: float = -0.8
+    a_full_application_mps2: float = 1.2
+    a_unbraked_max_mps2: float = 0.2
     cylinder_full_bar_g: float = 3.6
     cylinder_volume_l: tuple[float, ...] = (16.0, 13.0, 16.0)
     no_valve_conductance_dm3_s_bar: float = 10.0
@@ -428,6 +430,10 @@ class FloatAdaptive(FloatCore):
                     self._near(self.p_est[b], full_end, self.PRESS_EPS)
                 at_full += self.p_est[b] >= full_end
         a_min = p.a_min_modulating_mps2 if any(self.mod) and at_full < 2 else p.a_min_mps2
+        if any(self.mod) and at_full < 2:
+            # No faster than the brakes at the mean pressure estimate can decelerate it.
+            mean_p = sum(self.p_est) / 3.0 / self.model.full
+            a_min = max(a_min, -(p.a_unbraked_max_mps2 + p.a_full_application_mps2 * mean_p))
         if ranked:
             v_ref = ranked[-2] if not self.learned and len(ranked) > 1 else ranked[-1]
             self.v_est = (

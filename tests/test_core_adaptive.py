@@ -1090,3 +1090,57 @@ def test_closed_loop_restart_with_every_wheel_locked_brings_the_wheels_back() ->
     # Locked to standstill the stop is within 5 % of WSP-off's and locked ~60 s.
     assert m["stopping_distance_m"] < 0.8 * off.stopping_distance_m
     assert m["locked_time_s"] < 10.0
+
+
+def test_the_pressure_bound_is_the_unbraked_deceleration_plus_the_full_brakes_share() -> None:
+    from firmware.adaptive import pressure_bound
+
+    cal = adaptive_cal()
+    st = init(cal, debug=True)
+    third = st.p_full // 3
+    st.p_est[:] = [third, third, third]
+    # 0.2 + 1.2 x (1/3) = 0.6 m/s^2, over one 0.1 s tick: 0.06 m/s in Q16.16
+    assert abs(pressure_bound(st) - 0.06 * 65536) <= 2
+    st.p_est[:] = [0, 0, 0]
+    assert abs(pressure_bound(st) - 0.02 * 65536) <= 1
+    st.p_est[:] = [st.p_full] * 3
+    assert abs(pressure_bound(st) - 0.14 * 65536) <= 1
+
+
+class _SpeedWatch:
+    """The adaptive controller, recording per tick (plant speed, v_est) in m/s."""
+
+    def __init__(self, inner) -> None:  # type: ignore[no-untyped-def]
+        self.inner = inner
+        self.tick_period_s = inner.tick_period_s
+        self.seen: list[tuple[float, float]] = []
+        self.plant = None
+
+    @property
+    def pulse_ms(self) -> list[int]:
+        return self.inner.pulse_ms  # type: ignore[no-any-return]
+
+    def attach(self, plant) -> None:  # type: ignore[no-untyped-def]
+        self.plant = plant
+
+    def tick(self, k: int, encoders: object, no_cmd: list[int], nc_cmd: list[int]) -> None:
+        self.inner.tick(k, encoders, no_cmd, nc_cmd)
+        st = self.inner.board.state
+        if st.v_est_ready:
+            self.seen.append((self.plant.v, st.v_est / 65536.0))  # type: ignore[attr-defined]
+
+
+def test_closed_loop_every_wheelset_sliding_together_does_not_drag_v_est_far_down() -> None:
+    """An empty wagon from 140 km/h on degraded*0.4 (beyond-programme's ca1945585348):
+    it decelerates 0.2-0.3 m/s^2, a third of the modulating bound, and its six
+    wheelsets slide together.  With the bound alone v_est read up to 56 % below the
+    wagon (33.8 s more than 5 % below); the pressure bound keeps it within 20 %."""
+    from hil.offline import run
+    from hil.paper_controller import AdaptiveController
+
+    sc, params = _matrix_case(speed_kmh="140", load="empty", adhesion="degraded*0.4")
+    watch = _SpeedWatch(AdaptiveController.from_scenario(sc))
+    run(params, sc, watch)
+    under = [(v - ve) / v for v, ve in watch.seen if v > 2.0]
+    assert len(under) > 1000  # the stop lasts about 145 s
+    assert max(under) < 0.20

@@ -33,6 +33,18 @@ static uint32_t wsp_awaited(const wsp_core_state_t *st, int b, uint32_t unusable
     return 1;
 }
 
+int32_t wsp_pressure_bound(const wsp_core_state_t *st)
+{
+    int64_t total = 0; /* three Q16 pressures of at most p_full */
+    int b;
+    for (b = 0; b < WSP_N_BOGIES; b++) {
+        total += st->v.p_est[b];
+    }
+    /* both >= 0, p_full > 0: the C division truncates as Python's floor does */
+    return (int32_t)(st->c.rest_dec_dt +
+                     (int64_t)st->c.full_dec_dt * total / ((int64_t)WSP_N_BOGIES * st->c.p_full));
+}
+
 void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
                        wsp_core_outputs_t *out)
 {
@@ -68,7 +80,11 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
         n_full += wsp_at_full(st, b);
     }
     if (n_mod != 0u && n_full < WSP_AD_FULL_BOUND_BOGIES) {
+        int32_t brake = wsp_pressure_bound(st);
         amin = c->amin_dt_mod; /* modulating: the rail is low, so is the deceleration */
+        if (-brake > amin) {
+            amin = -brake; /* no faster than the brakes' pressure can decelerate the wagon */
+        }
     }
     /* Corrected speeds; v_max the second fastest until the factors are learned. */
     faults = wsp_start_tick(st, in, out, 1u, v->factors_learned == 0 ? 1u : 0u, amin);

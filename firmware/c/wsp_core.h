@@ -150,6 +150,8 @@ typedef struct wsp_core_consts {
     uint16_t learned_ticks;
     int32_t amin_dt_ad;
     int32_t amin_dt_mod;
+    int32_t full_dec_dt; /* Q16.16 m/s per tick, > 0: the full application's deceleration */
+    int32_t rest_dec_dt; /* Q16.16 m/s per tick, >= 0: the unbraked wagon's */
     int32_t target_init;
     int32_t target_min;
     int32_t target_max;
