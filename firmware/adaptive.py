@@ -172,17 +172,19 @@ its pressure estimate is a model of the valves, not a measurement (above); and t
 anticipation takes a runaway for the rail, so one bogie's slide of its own (a wheel
 defect) costs the others ``anticipate`` release ticks and a slow re-application. It does
 not know which way the wagon runs, so it releases every other bogie at once, also one
-that has already passed the spot. And it cannot tell every wheelset sliding slowly
-together from the wagon's own deceleration: v_est follows the fastest wheel down within
-the modulating bound (``amin_dt_mod``, 0.8 m/s^2, against the 0.2-0.3 that an empty
-wagon on the lowest rail decelerates), every creep then reads small, and the bogies hold
-with their wheels deep in the slide. On beyond-programme's ca1945585348 (empty,
-degraded*0.4, 140 km/h) the six wheelsets creep 6-34 % for about 35 s while v_est reads
-up to 30 % below the wagon, 56 % near the stop (`wsp sim --scenario
-beyond-programme:ca1945585348 --ticks F.csv`, v_est_mps against v_mps). A bound taken
-from the deceleration before the first runaway does not mend it: on rail that comes back
-it holds v_est above every rolling wheel (measured over both matrices: stops up to
-1.26-2.06 x WSP-off's; docs/physics.md, "Every wheelset sliding together").
+that has already passed the spot. And it cannot tell every wheelset sliding together,
+slower than its bounds, from the wagon's own deceleration: v_est follows the fastest
+wheel down within the modulating bound and the pressure bound (``pressure_bound``),
+every creep then reads small, and the bogies hold with their wheels in the slide. The
+pressure bound is loose where the estimate reads high: an empty wagon on the lowest rail
+decelerates 0.2-0.3 m/s^2 while the bound allows about 0.6. On beyond-programme's
+ca1945585348 (empty, degraded*0.4, 140 km/h) v_est read up to 56 % below the wagon with
+the modulating bound alone, up to 11.5 % with the pressure bound; the most over both
+matrices' low-adhesion runs is 15 % (`wsp sim --scenario MATRIX:CASE --ticks F.csv`,
+v_est_mps against v_mps; docs/physics.md, "Every wheelset sliding together"). A bound
+taken from the deceleration before the first runaway does not mend it: on rail that
+comes back it holds v_est above every rolling wheel (stops up to 1.26-2.06 x WSP-off's),
+as a pressure bound below the wagon's true deceleration does.
 """
 
 from __future__ import annotations
