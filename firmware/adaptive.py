@@ -41,7 +41,10 @@ follows them.  Under the modulating bound v_est also falls no faster than the br
 can decelerate the wagon at the pressure estimates (``pressure_bound``): the unbraked
 wagon's most (``rest_dec_dt``, running resistance and a climb) plus the full
 application's (``full_dec_dt``) times the mean estimate over the full application.
-Wheelsets that slide together faster than that no longer take v_est down with them;
+It holds while no reading was missed for a safety timer (``clean_run``): a bus that
+loses readings loses valve commands too, the cylinders then hold pressures the estimate
+does not know, and a bound below the wagon's deceleration would keep v_est above every
+wheel.  Wheelsets that slide together faster than that no longer take v_est down with them;
 the rail coming back raises the bound as the bogies re-apply, and an estimate that
 reads high (an empty wagon's, below) only loosens it.
 
@@ -142,8 +145,9 @@ watchdog reset) finds the full application on, every encoder without a pulse, v_
 and would stay below its cut-off while the wheels slide locked to standstill.  So the
 probe is decided on the first tick that either measures a speed or bounds every
 wheelset's speed below the cut-off (firmware.wheel_speed, "Seeding"): a wagon that
-rolls with all six wheelsets measured and agreeing within twice the wear band, v_est at
-least the cut-off, needs none; otherwise the first bogie with both wheelsets ready
+rolls, v_est at least the cut-off, no reading without a new edge (a wheel standing or
+locked), the measured wheelsets (two at least; one whose frame was lost is no evidence)
+agreeing within twice the wear band, needs none; otherwise the first bogie with both wheelsets ready
 releases (its pressure estimate taken as the full application) until the estimate
 reads empty, within half a table step, and ``PROBE_SPIN_TICKS`` ticks more, once per
 power-up.  Its wheels, unbraked, then turn at the wagon's speed and v_est takes it
@@ -280,9 +284,13 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
         b += 1
     if n_mod != 0 and n_full < FULL_BOUND_BOGIES:
         amin = st.amin_dt_mod  # modulating: the rail is low, so is the deceleration
-        brake = pressure_bound(st)
-        if -brake > amin:
-            amin = -brake  # no faster than the brakes' pressure can decelerate the wagon
+        if st.clean_run >= st.safety_ticks:
+            # No faster than the brakes' pressure can decelerate the wagon (while no
+            # reading was missed for a safety timer: a bus that loses readings loses
+            # commands too, and the cylinders then hold what p_est does not know).
+            brake = pressure_bound(st)
+            if -brake > amin:
+                amin = -brake
     # Corrected speeds; v_max the second fastest until the factors are learned.
     faults = start_tick(st, inputs, out, 1, 1 if st.factors_learned == 0 else 0, amin)
     v_est = st.v_est
@@ -417,8 +425,9 @@ def probe_turn(st: CoreState) -> int:
     """The bogie under the power-up probe this tick (module doc, "Power-up probe"), or
     N_BOGIES for none.  The probe is decided on the first tick that either measures a
     speed (v_est ready) or has every wheelset's reading bound its speed below the
-    cut-off: no probe if every wheelset was measured, their speeds agree within the
-    wear band and v_est is at least the cut-off (the wagon rolls without a slide);
+    cut-off: no probe if v_est is at least the cut-off, no wheelset's reading came
+    without a new edge (a bound only: standing or locked), and at least two were
+    measured with speeds within twice the wear band (the wagon rolls without a slide);
     else the first bogie with both wheelsets ready, its pressure estimate taken as the
     full application (the brake and the valves' fallback may have filled it)."""
     b = st.probe_bogie
@@ -434,18 +443,23 @@ def probe_turn(st: CoreState) -> int:
     elif st.v_est >= st.cutoff:
         lo = I32_MAX
         hi = 0
-        n = 0
+        n = 0  # wheelsets measured and trusted
+        stalled = 0  # wheelsets read without a new edge: standing, or locked
         while j < N_WHEELSETS:
             s = speed[j]
-            if st.fresh[j] != 0 and st.faulty[j] == 0:
-                n += 1
-            if s < lo:
-                lo = s
-            if s > hi:
-                hi = s
+            if st.fresh[j] != 0:
+                if st.faulty[j] == 0:
+                    n += 1
+                    if s < lo:
+                        lo = s
+                    if s > hi:
+                        hi = s
+            elif st.ready[j] != 0:
+                stalled += 1
             j += 1
-        # Two wheelsets at the band's opposite edges read 2 x band apart.
-        if n == N_WHEELSETS and (hi - lo) * WHEEL_FACTOR_ONE <= 2 * st.factor_band * hi:
+        # A wheelset not read yet (a lost frame) is no evidence either way.  Two
+        # wheelsets at the band's opposite edges read 2 x band apart.
+        if stalled == 0 and n >= 2 and (hi - lo) * WHEEL_FACTOR_ONE <= 2 * st.factor_band * hi:
             st.probe_bogie = N_BOGIES
             return N_BOGIES
     b = 0

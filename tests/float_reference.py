@@ -430,7 +430,8 @@ class FloatAdaptive(FloatCore):
                     self._near(self.p_est[b], full_end, self.PRESS_EPS)
                 at_full += self.p_est[b] >= full_end
         a_min = p.a_min_modulating_mps2 if any(self.mod) and at_full < 2 else p.a_min_mps2
-        if any(self.mod) and at_full < 2:
+        safety_ticks = max(1, round(p.safety_timer_s / dt))
+        if any(self.mod) and at_full < 2 and self.clean_run >= safety_ticks:
             # No faster than the brakes at the mean pressure estimate can decelerate it.
             mean_p = sum(self.p_est) / 3.0 / self.model.full
             a_min = max(a_min, -(p.a_unbraked_max_mps2 + p.a_full_application_mps2 * mean_p))
@@ -518,9 +519,11 @@ class FloatAdaptive(FloatCore):
             if not all(self.ready) or max(self.speed) >= self.cutoff:
                 return 3
         elif self.v_est >= self.cutoff:
-            hi, lo = max(self.speed), min(self.speed)
+            seen = [self.speed[j] for j in range(6) if measured[j]]
+            stalled = any(self.ready[j] and not measured[j] for j in range(6))
+            hi, lo = max(seen), min(seen)
             self._near(hi - lo, 2 * band * hi, self.CREEP_EPS)
-            if all(measured) and hi - lo <= 2 * band * hi:
+            if not stalled and len(seen) >= 2 and hi - lo <= 2 * band * hi:
                 self.probe = 3
                 return 3
         for b in range(3):

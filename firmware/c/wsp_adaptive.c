@@ -80,10 +80,14 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
         n_full += wsp_at_full(st, b);
     }
     if (n_mod != 0u && n_full < WSP_AD_FULL_BOUND_BOGIES) {
-        int32_t brake = wsp_pressure_bound(st);
         amin = c->amin_dt_mod; /* modulating: the rail is low, so is the deceleration */
-        if (-brake > amin) {
-            amin = -brake; /* no faster than the brakes' pressure can decelerate the wagon */
+        if ((uint32_t)v->clean_run >= (uint32_t)c->safety_ticks) {
+            /* no faster than the brakes' pressure can decelerate the wagon (no reading
+             * missed for a safety timer: a lossy bus loses commands too) */
+            int32_t brake = wsp_pressure_bound(st);
+            if (-brake > amin) {
+                amin = -brake;
+            }
         }
     }
     /* Corrected speeds; v_max the second fastest until the factors are learned. */
@@ -219,21 +223,27 @@ uint32_t wsp_probe_turn(wsp_core_state_t *st)
     } else if (v->v_est >= c->cutoff) {
         int32_t lo = WSP_I32_MAX;
         int32_t hi = 0;
-        uint32_t n = 0;
+        uint32_t n = 0;       /* wheelsets measured and trusted */
+        uint32_t stalled = 0; /* read without a new edge: standing, or locked */
         for (j = 0; j < WSP_N_WHEELSETS; j++) {
             int32_t s = v->speed[j];
-            if (v->fresh[j] != 0 && v->faulty[j] == 0) {
-                n++;
-            }
-            if (s < lo) {
-                lo = s;
-            }
-            if (s > hi) {
-                hi = s;
+            if (v->fresh[j] != 0) {
+                if (v->faulty[j] == 0) {
+                    n++;
+                    if (s < lo) {
+                        lo = s;
+                    }
+                    if (s > hi) {
+                        hi = s;
+                    }
+                }
+            } else if (v->ready[j] != 0) {
+                stalled++;
             }
         }
-        /* Two wheelsets at the band's opposite edges read 2 x band apart. */
-        if (n == (uint32_t)WSP_N_WHEELSETS &&
+        /* A wheelset not read yet is no evidence either way.  Two wheelsets at the
+         * band's opposite edges read 2 x band apart. */
+        if (stalled == 0u && n >= 2u &&
             ((int64_t)hi - lo) * WSP_WHEEL_FACTOR_ONE <= 2 * (int64_t)c->factor_band * hi) {
             v->probe_bogie = WSP_N_BOGIES;
             return WSP_N_BOGIES;
