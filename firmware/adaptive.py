@@ -273,24 +273,7 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
         st.clean_run = 0
     elif st.clean_run < STEP_MAX:
         st.clean_run += 1
-    amin = st.amin_dt_ad  # int32 Q16.16 per tick
-    mod_active = st.mod_active
-    n_mod = 0  # uint8, bogies modulating
-    n_full = 0  # uint8, bogies at the full application, not modulating
-    b = 0
-    while b < N_BOGIES:
-        n_mod += mod_active[b]
-        n_full += at_full_application(st, b)
-        b += 1
-    if n_mod != 0 and n_full < FULL_BOUND_BOGIES:
-        amin = st.amin_dt_mod  # modulating: the rail is low, so is the deceleration
-        if st.clean_run >= st.safety_ticks:
-            # No faster than the brakes' pressure can decelerate the wagon (while no
-            # reading was missed for a safety timer: a bus that loses readings loses
-            # commands too, and the cylinders then hold what p_est does not know).
-            brake = pressure_bound(st)
-            if -brake > amin:
-                amin = -brake
+    amin = decel_bound(st)  # int32 Q16.16 per tick
     # Corrected speeds; v_max the second fastest until the factors are learned.
     faults = start_tick(st, inputs, out, 1, 1 if st.factors_learned == 0 else 0, amin)
     v_est = st.v_est
@@ -399,6 +382,30 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
     if probed < N_BOGIES:
         probe_advance(st, probed)
     finish(st, out, faults, v_est, viol_before, amin)
+
+
+def decel_bound(st: CoreState) -> int:
+    """This tick's deceleration bound of v_est (Q16.16 m/s per tick, < 0; module doc,
+    "Speed reference"), from the previous tick's bogie states and pressure estimates
+    and this tick's ``clean_run``."""
+    amin = st.amin_dt_ad
+    n_mod = 0  # uint8, bogies modulating
+    n_full = 0  # uint8, bogies at the full application, not modulating
+    b = 0
+    while b < N_BOGIES:
+        n_mod += st.mod_active[b]
+        n_full += at_full_application(st, b)
+        b += 1
+    if n_mod != 0 and n_full < FULL_BOUND_BOGIES:
+        amin = st.amin_dt_mod  # modulating: the rail is low, so is the deceleration
+        if st.clean_run >= st.safety_ticks:
+            # No faster than the brakes' pressure can decelerate the wagon (while no
+            # reading was missed for a safety timer: a bus that loses readings loses
+            # commands too, and the cylinders then hold what p_est does not know).
+            brake = pressure_bound(st)
+            if -brake > amin:
+                amin = -brake
+    return amin
 
 
 def pressure_bound(st: CoreState) -> int:

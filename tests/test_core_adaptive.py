@@ -1144,3 +1144,21 @@ def test_closed_loop_every_wheelset_sliding_together_does_not_drag_v_est_far_dow
     under = [(v - ve) / v for v, ve in watch.seen if v > 2.0]
     assert len(under) > 1000  # the stop lasts about 145 s
     assert max(under) < 0.20
+
+
+def test_the_deceleration_bound_takes_the_pressure_bound_only_on_a_clean_bus() -> None:
+    from firmware.adaptive import decel_bound
+
+    st = init(adaptive_cal(), debug=True)
+    assert decel_bound(st) == st.amin_dt_ad  # nothing modulates
+    st.mod_active[:] = [1, 1, 1]
+    st.p_est[:] = [0, 0, 0]
+    st.clean_run = st.safety_ticks
+    # 0.2 m/s^2 unbraked, over a 0.1 s tick, against the modulating bound's 0.8
+    assert abs(decel_bound(st) + 0.02 * 65536) <= 1
+    st.clean_run = st.safety_ticks - 1  # a reading missed within the safety timer
+    assert decel_bound(st) == st.amin_dt_mod
+    st.clean_run = st.safety_ticks
+    st.mod_active[:] = [1, 0, 0]
+    st.p_est[:] = [0, st.p_full, st.p_full]  # two bogies at the full application
+    assert decel_bound(st) == st.amin_dt_ad

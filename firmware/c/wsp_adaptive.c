@@ -33,6 +33,32 @@ static uint32_t wsp_awaited(const wsp_core_state_t *st, int b, uint32_t unusable
     return 1;
 }
 
+int32_t wsp_decel_bound(const wsp_core_state_t *st)
+{
+    const wsp_core_vars_t *v = &st->v;
+    const wsp_core_consts_t *c = &st->c;
+    int32_t amin = c->amin_dt_ad;
+    uint32_t n_mod = 0;  /* bogies modulating */
+    uint32_t n_full = 0; /* bogies at the full application, not modulating */
+    int b;
+    for (b = 0; b < WSP_N_BOGIES; b++) {
+        n_mod += v->mod_active[b] != 0 ? 1u : 0u;
+        n_full += wsp_at_full(st, b);
+    }
+    if (n_mod != 0u && n_full < WSP_AD_FULL_BOUND_BOGIES) {
+        amin = c->amin_dt_mod; /* modulating: the rail is low, so is the deceleration */
+        if ((uint32_t)v->clean_run >= (uint32_t)c->safety_ticks) {
+            /* no faster than the brakes' pressure can decelerate the wagon (no reading
+             * missed for a safety timer: a lossy bus loses commands too) */
+            int32_t brake = wsp_pressure_bound(st);
+            if (-brake > amin) {
+                amin = -brake;
+            }
+        }
+    }
+    return amin;
+}
+
 int32_t wsp_pressure_bound(const wsp_core_state_t *st)
 {
     int64_t total = 0; /* three Q16 pressures of at most p_full */
@@ -57,10 +83,8 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
     uint8_t prev_ready = v->v_est_ready;
     int32_t v_est;
     int32_t dv_est = 0;           /* Q16.16 per tick */
-    int32_t amin = c->amin_dt_ad; /* Q16.16 per tick, this tick's deceleration bound */
+    int32_t amin;      /* Q16.16 per tick, this tick's deceleration bound */
     uint8_t clean = 1; /* every reading arrived this tick */
-    uint32_t n_mod = 0;  /* bogies modulating */
-    uint32_t n_full = 0; /* bogies at the full application, not modulating */
     uint32_t probed;     /* the bogie under the power-up probe, or WSP_N_BOGIES */
     int j;
     int b;
@@ -75,21 +99,7 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
     } else if (v->clean_run < WSP_AD_STEP_MAX) {
         v->clean_run = (uint8_t)(v->clean_run + 1u);
     }
-    for (b = 0; b < WSP_N_BOGIES; b++) {
-        n_mod += v->mod_active[b] != 0 ? 1u : 0u;
-        n_full += wsp_at_full(st, b);
-    }
-    if (n_mod != 0u && n_full < WSP_AD_FULL_BOUND_BOGIES) {
-        amin = c->amin_dt_mod; /* modulating: the rail is low, so is the deceleration */
-        if ((uint32_t)v->clean_run >= (uint32_t)c->safety_ticks) {
-            /* no faster than the brakes' pressure can decelerate the wagon (no reading
-             * missed for a safety timer: a lossy bus loses commands too) */
-            int32_t brake = wsp_pressure_bound(st);
-            if (-brake > amin) {
-                amin = -brake;
-            }
-        }
-    }
+    amin = wsp_decel_bound(st);
     /* Corrected speeds; v_max the second fastest until the factors are learned. */
     faults = wsp_start_tick(st, in, out, 1u, v->factors_learned == 0 ? 1u : 0u, amin);
     v_est = v->v_est;

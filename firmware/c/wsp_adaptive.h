@@ -34,6 +34,10 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
 /* Diameter learning on this tick if its conditions hold; FACTOR_OUT_OF_BAND or 0. */
 uint32_t wsp_learn(wsp_core_state_t *st, int32_t v_est, uint32_t n_fresh, uint32_t unusable);
 
+/* This tick's deceleration bound of v_est (Q16.16 m/s per tick, < 0;
+ * adaptive.decel_bound). */
+int32_t wsp_decel_bound(const wsp_core_state_t *st);
+
 /* The most the wagon can decelerate at the pressure estimates (Q16.16 m/s per tick,
  * > 0; adaptive.pressure_bound). */
 int32_t wsp_pressure_bound(const wsp_core_state_t *st);
