@@ -35,7 +35,7 @@ import argparse
 import dataclasses
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -362,6 +362,53 @@ class _IntEncoder:
         )
 
 
+Tamper = Callable[[int, int, list[int], int], None]
+
+
+def _no_tamper(k: int, j: int, reading: list[int], prev_sample: int) -> None:
+    """Every reading as the encoder latched it."""
+
+
+def open_loop_rows(
+    cal: Calibration,
+    seed: int,
+    radii: Sequence[float],
+    ticks: int,
+    speed: Callable[[int], float],
+    creep: Callable[[int, int], float],
+    tamper: Tamper = _no_tamper,
+) -> list[tuple[int, ...]]:
+    """``ticks`` ticks of the core from init on the integer encoders: wheelset j of
+    true radius ``radii[j]`` runs at ``speed(k) * (1 - creep(j, k))`` over tick k, its
+    reading latched up to SYN_JITTER_US before the tick and then passed through
+    ``tamper(k, j, reading, previous sample time)`` ([count, edge, sample, valid])."""
+    st = core.init(cal, debug=True)
+    inp, out = CoreInputs(), CoreOutputs()
+    rng = _Lcg(seed)
+    pitch_um = [2.0 * math.pi * r / SYN_PPR * 1e6 for r in radii]
+    encs = [
+        _IntEncoder(SYN_CLOCK_OFFSET[j], SYN_COUNT_OFFSET[j], rng.below(MICRO)) for j in range(N_W)
+    ]
+    rows = []
+    last_sample = [0] * N_W
+    for k in range(ticks):
+        t_k = SYN_T0_US + k * SYN_TICK_US
+        v = speed(k)
+        for j in range(N_W):
+            # The speed that holds over (t_{k-1}, t_k], as a whole pulse rate per second.
+            rate = int(round(v * (1.0 - creep(j, k)) * 1e6 / pitch_um[j]))
+            encs[j].set_rate(0 if k == 0 else t_k - SYN_TICK_US, rate)
+        for j in range(N_W):
+            t_s = t_k - rng.below(SYN_JITTER_US + 1)
+            reading = [*encs[j].read(t_s), 1]
+            tamper(k, j, reading, last_sample[j])
+            last_sample[j] = reading[2]
+            inp.pulse_count[j], inp.edge_time_us[j], inp.sample_time_us[j], inp.valid[j] = reading
+        core.step(st, inp, out)
+        rows.append(row_of(k, inp, out))
+    return rows
+
+
 def _vehicle_speed(k: int) -> float:
     """m/s at tick k: +0.5 m/s^2 for 1 s, then -1.45 m/s^2 to standstill (then 0)."""
     if k <= 10:
@@ -423,32 +470,8 @@ def synthetic_calibration(path: Path = PAPER_PATH) -> Calibration:
 
 def synthetic_rows(max_ticks: int | None) -> tuple[Calibration, list[tuple[int, ...]]]:
     cal = synthetic_calibration()
-    st = core.init(cal, debug=True)
-    inp, out = CoreInputs(), CoreOutputs()
-    rng = _Lcg(20240607)
-    pitch_um = [2.0 * math.pi * r / SYN_PPR * 1e6 for r in SYN_RADII]
-    encs = [
-        _IntEncoder(SYN_CLOCK_OFFSET[j], SYN_COUNT_OFFSET[j], rng.below(MICRO)) for j in range(N_W)
-    ]
     n = SYN_TICKS if max_ticks is None else min(SYN_TICKS, max_ticks)
-    rows = []
-    last_sample = [0] * N_W
-    for k in range(n):
-        t_k = SYN_T0_US + k * SYN_TICK_US
-        v = _vehicle_speed(k)
-        for j in range(N_W):
-            # The speed that holds over (t_{k-1}, t_k], as a whole pulse rate per second.
-            rate = int(round(v * (1.0 - _creep(j, k)) * 1e6 / pitch_um[j]))
-            encs[j].set_rate(0 if k == 0 else t_k - SYN_TICK_US, rate)
-        for j in range(N_W):
-            t_s = t_k - rng.below(SYN_JITTER_US + 1)
-            reading = [*encs[j].read(t_s), 1]
-            _tamper(k, j, reading, last_sample[j])
-            last_sample[j] = reading[2]
-            inp.pulse_count[j], inp.edge_time_us[j], inp.sample_time_us[j], inp.valid[j] = reading
-        core.step(st, inp, out)
-        rows.append(row_of(k, inp, out))
-    return cal, rows
+    return cal, open_loop_rows(cal, 20240607, SYN_RADII, n, _vehicle_speed, _creep, _tamper)
 
 
 # Adaptive synthetic run: the same integer encoders, true radii off the calibrated ones.
@@ -487,32 +510,10 @@ def _ad_tamper(k: int, j: int, reading: list[int], prev_sample: int) -> None:
 
 def synthetic_adaptive_rows(max_ticks: int | None) -> tuple[Calibration, list[tuple[int, ...]]]:
     cal = synthetic_calibration(DEFAULT_PATH)
-    st = core.init(cal, debug=True)
-    inp, out = CoreInputs(), CoreOutputs()
-    rng = _Lcg(20261215)
     true_r = [SYN_RADII[j] * (1.0 + SYN_WEAR[j]) for j in range(N_W)]
     true_r[4] = SYN_RADII[4] * 1.04  # beyond the band: clamped (FACTOR_OUT_OF_BAND)
-    pitch_um = [2.0 * math.pi * r / SYN_PPR * 1e6 for r in true_r]
-    encs = [
-        _IntEncoder(SYN_CLOCK_OFFSET[j], SYN_COUNT_OFFSET[j], rng.below(MICRO)) for j in range(N_W)
-    ]
     n = SYN_AD_TICKS if max_ticks is None else min(SYN_AD_TICKS, max_ticks)
-    rows = []
-    last_sample = [0] * N_W
-    for k in range(n):
-        t_k = SYN_T0_US + k * SYN_TICK_US
-        v = _ad_vehicle_speed(k)
-        for j in range(N_W):
-            rate = int(round(v * (1.0 - _ad_creep(j, k)) * 1e6 / pitch_um[j]))
-            encs[j].set_rate(0 if k == 0 else t_k - SYN_TICK_US, rate)
-        for j in range(N_W):
-            t_s = t_k - rng.below(SYN_JITTER_US + 1)
-            reading = [*encs[j].read(t_s), 1]
-            _ad_tamper(k, j, reading, last_sample[j])
-            last_sample[j] = reading[2]
-            inp.pulse_count[j], inp.edge_time_us[j], inp.sample_time_us[j], inp.valid[j] = reading
-        core.step(st, inp, out)
-        rows.append(row_of(k, inp, out))
+    rows = open_loop_rows(cal, 20261215, true_r, n, _ad_vehicle_speed, _ad_creep, _ad_tamper)
     return cal, rows
 
 
@@ -536,27 +537,8 @@ def _restart_creep(j: int, k: int) -> float:
 
 def restart_adaptive_rows(max_ticks: int | None) -> tuple[Calibration, list[tuple[int, ...]]]:
     cal = synthetic_calibration(DEFAULT_PATH)
-    st = core.init(cal, debug=True)
-    inp, out = CoreInputs(), CoreOutputs()
-    rng = _Lcg(20261217)
-    pitch_um = [2.0 * math.pi * r / SYN_PPR * 1e6 for r in SYN_RADII]
-    encs = [
-        _IntEncoder(SYN_CLOCK_OFFSET[j], SYN_COUNT_OFFSET[j], rng.below(MICRO)) for j in range(N_W)
-    ]
     n = RESTART_TICKS if max_ticks is None else min(RESTART_TICKS, max_ticks)
-    rows = []
-    for k in range(n):
-        t_k = SYN_T0_US + k * SYN_TICK_US
-        v = _restart_vehicle_speed(k)
-        for j in range(N_W):
-            rate = int(round(v * (1.0 - _restart_creep(j, k)) * 1e6 / pitch_um[j]))
-            encs[j].set_rate(0 if k == 0 else t_k - SYN_TICK_US, rate)
-        for j in range(N_W):
-            t_s = t_k - rng.below(SYN_JITTER_US + 1)
-            reading = [*encs[j].read(t_s), 1]
-            inp.pulse_count[j], inp.edge_time_us[j], inp.sample_time_us[j], inp.valid[j] = reading
-        core.step(st, inp, out)
-        rows.append(row_of(k, inp, out))
+    rows = open_loop_rows(cal, 20261217, SYN_RADII, n, _restart_vehicle_speed, _restart_creep)
     return cal, rows
 
 
