@@ -338,7 +338,9 @@ SLIDE_CUM, SLIDE_EDGE = _slide_tables()
 def _fill(inp: CoreInputs, k: int) -> None:
     """Integer encoder model: 90 pulses per tick (26 m/s; the wheelsets agree, or every
     bogie would release and the safety timer inhibit it), count and clock wraps, a slide,
-    invalid readings."""
+    invalid readings (in the first 140 ticks of every 400: the slide at tick 200 of them
+    comes after more than a safety timer without one, where the adaptive logic's
+    pressure bound holds)."""
     j = 0
     while j < 6:
         n = 90 * k
@@ -350,7 +352,7 @@ def _fill(inp: CoreInputs, k: int) -> None:
         inp.pulse_count[j] = (n + 1000 * j) & 0xFFF
         inp.edge_time_us[j] = (edge + 123_457 * j) & 0xFFFFF
         inp.sample_time_us[j] = (100_000 * k + 99_000 + 123_457 * j) & 0xFFFFF
-        inp.valid[j] = 0 if (j == 1 and k % 37 == 0) else 1
+        inp.valid[j] = 0 if (j == 1 and k % 37 == 0 and k % 400 < 140) else 1
         j += 1
 
 
