@@ -54,16 +54,25 @@ def open_bus(args: argparse.Namespace | None = None, **kwargs: Any) -> can.BusAB
         raise BusOpenError(f"cannot open CAN bus ({where}): {exc}{hint}") from None
 
 
-def enlarge_receive_buffer(bus: can.BusABC, size: int = 8 << 20) -> int:
+# Linux's SO_RCVBUFFORCE (asm-generic/socket.h), which Python's socket module does not
+# export: as root it sets the buffer past net.core.rmem_max (4 MiB in the UML guest).
+SO_RCVBUFFORCE = 33
+
+
+def enlarge_receive_buffer(bus: can.BusABC, size: int = 64 << 20) -> int:
     """Give a SocketCAN bus a large kernel receive buffer, so a slow reader (a
     recorder, a process inside an emulated guest) queues frames instead of losing
-    them. Returns the buffer size in effect, 0 where the bus has no socket."""
+    them. Returns the buffer size in effect (the kernel doubles what it is given), 0
+    where the bus has no socket. A lockstep plant in the UML guest sends about 4 000
+    frames/s with every latch on the bus, more than the guest's recorder writes: over
+    a 45 s stop its queue outgrows 8 MiB and frames are dropped. Without root the buffer
+    is net.core.rmem_max."""
     import socket as _socket
 
     sock = getattr(bus, "socket", None)
     if sock is None:
         return 0
-    for opt in (getattr(_socket, "SO_RCVBUFFORCE", None), _socket.SO_RCVBUF):
+    for opt in (getattr(_socket, "SO_RCVBUFFORCE", SO_RCVBUFFORCE), _socket.SO_RCVBUF):
         if opt is None:
             continue
         try:

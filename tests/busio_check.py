@@ -12,7 +12,7 @@ from pathlib import Path
 
 import can
 
-from can_dbc.bus import BusIO
+from can_dbc.bus import BusIO, enlarge_receive_buffer
 
 FRAMES = [
     {"arbitration_id": 0x101, "data": bytes(range(8)), "is_extended_id": False},
@@ -70,6 +70,8 @@ def main(out: Path) -> int:
          "rtr": bool(f.get("is_remote_frame")), "dlc": f.get("dlc", len(f["data"]))}
         for f in FRAMES
     ]  # fmt: skip
+    result["rcvbuf"] = enlarge_receive_buffer(rx_plain)
+    result["rmem_max"] = int(Path("/proc/sys/net/core/rmem_max").read_text())
     for b in (tx, rx_fast, rx_plain):
         b.shutdown()
     out.write_text(json.dumps(result) + "\n")

@@ -283,6 +283,14 @@ def test_busio_reads_and_writes_vcan0_as_python_can_does(hil_out: Path) -> None:
         assert 0 <= fast["timestamp_age_s"] < 5  # kernel receive time stamps, wall clock
 
 
+def test_a_recorder_receive_buffer_is_not_capped_at_rmem_max(hil_out: Path) -> None:
+    """As root, enlarge_receive_buffer sets 64 MiB (the kernel doubles it) past
+    net.core.rmem_max: capped there (8 MiB in the UML guest), a full-latch lockstep
+    run's recorder drops frames late in the stop."""
+    r = json.loads((hil_out / "busio.json").read_text())
+    assert r["rcvbuf"] == 2 * (64 << 20), r["rmem_max"]
+
+
 def test_wsp_hil_without_vcan_says_how_to_get_one(tmp_path: Path) -> None:
     if host_has_vcan("vcan0"):
         channel = "vcan-none-such"
