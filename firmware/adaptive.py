@@ -124,7 +124,12 @@ Modulation per bogie, from creep and from each wheelset's speed change against v
   re-applies as after a runaway from the pressure that leaves: the rail that did it
   lies ahead of them (the next bogie passes the spot 1-3 s later), and from the full
   application a loaded wheel on degraded rail locks before the cylinder can vent to
-  what the rail takes;
+  what the rail takes.  Such a bogie steps no pressure up until the wagon has
+  travelled ``bogie_pitch`` times its distance in bogies from the one that ran away,
+  plus ``follow_margin`` (``follow``, counted down by v_est each tick): it then stands
+  on the rail that did it, and its own wheels decide (its own release ends the wait at
+  once).  Stepped up before, a bogie two pitches behind (30.6 m, 2.4 s at 45 km/h)
+  meets that rail near the full application again and its leading wheel locks;
 - not modulating: FILL.  On dry rail without a slide nothing here ever fires.
 Missing readings.  A bogie with a wheelset left out on a tick is passive (OFF, the
 brake applies; firmware.safety), except while it modulates when the wheelset's reading
@@ -176,7 +181,11 @@ its pressure estimate is a model of the valves, not a measurement (above); and t
 anticipation takes a runaway for the rail, so one bogie's slide of its own (a wheel
 defect) costs the others ``anticipate`` release ticks and a slow re-application. It does
 not know which way the wagon runs, so it releases every other bogie at once, also one
-that has already passed the spot. And it cannot tell every wheelset sliding together,
+that has already passed the spot, and holds that one too for its pitch distance. The
+leading bogie has no warning: a loaded wheel that meets low rail at the full application
+locks for 0.6-1 s at 45-80 km/h before the cylinder vents to what the rail takes (every
+run of both shipped matrices that locks a wheel locks its leading wheelset; one of them
+also the middle bogie's, for 0.1 s). And it cannot tell every wheelset sliding together,
 slower than its bounds, from the wagon's own deceleration: v_est follows the fastest
 wheel down within the modulating bound and the pressure bound (``pressure_bound``),
 every creep then reads small, and the bogies hold with their wheels in the slide. The
@@ -598,7 +607,13 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     b; p_est is what the previous ticks' commands left in the cylinder."""
     if active == 0:
         st.mod_active[b] = 0
+        st.follow[b] = 0
         return BOGIE_OFF
+    f = st.follow[b]
+    if f > 0:
+        # The distance of this tick (v_est Q16.16 m/s x tick_ms; int64 product).
+        f -= div_trunc(st.v_est * st.tick_ms, 1000)
+        st.follow[b] = f if f > 0 else 0
     ready = st.ready
     fresh = st.fresh
     dvs = st.wheel_dv
@@ -681,6 +696,7 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
             st.target[b] = t
         if mode == BOGIE_RELEASE:
             st.rail_back[b] = 0
+            st.follow[b] = 0  # its own wheels on that rail decide from now
             # The first release since a fill: the wheel could not take this pressure.
             if st.filled[b] != 0 or st.mod_active[b] == 0:
                 st.p_slip[b] = p
@@ -694,6 +710,7 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     if p >= st.p_end:
         st.mod_active[b] = 0  # back at the full application: modulation is over
         st.rail_back[b] = 0
+        st.follow[b] = 0
         return BOGIE_FILL
     if recovering != 0:
         return BOGIE_HOLD
@@ -722,7 +739,7 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     if low < 0 or low == FAR:
         low = 0
     room = 1 if quick != 0 or cmax - low < st.target[b] >> 1 else 0
-    if st.step_count[b] >= hold and room != 0:
+    if st.step_count[b] >= hold and room != 0 and st.follow[b] == 0:
         st.step_count[b] = 0
         pulse = st.quick_pulse if quick != 0 else st.step_pulse
         st.pulse[b] = step_pulse(st, p, tick_rise, pulse)
@@ -774,6 +791,9 @@ def anticipate(st: CoreState, b: int, mode: int, at_full: int) -> int:
             while k < N_BOGIES:
                 if k != b and at_full_application(st, k) != 0:
                     st.prevent[k] = st.anticipate
+                    if st.anticipate != 0:
+                        d = k - b if k > b else b - k  # bogie pitches to the spot
+                        st.follow[k] = st.bogie_pitch * d + st.follow_margin
                 k += 1
         return mode
     if st.prevent[b] == 0 or mode == BOGIE_OFF:

@@ -169,6 +169,12 @@ class Calibration:
     """ticks of release of every other bogie still at the full application when one
     runs away from it: the rail that stopped one bogie's wheels lies ahead of the
     others (0: none)."""
+    bogie_pitch_m: float = 15.3
+    """m between neighbouring bogies' centres (the wagon's geometry): a bogie k away
+    from the one that ran away reaches that rail after about k times this."""
+    anticipate_follow_margin_m: float = 0.0
+    """m a bogie released in anticipation travels past its pitch distance from the
+    one that ran away before it steps its pressure up again."""
     cylinder_full_bar_g: float = 3.6
     """bar gauge, the cylinder pressure of a full application (the distributor's limit;
     paper sec. 2): the source of the core's cylinder-pressure model."""
@@ -236,6 +242,8 @@ _OPTIONAL: tuple[tuple[str, str, str, float, float, str], ...] = (
     ("adaptive", "step_runaway_ticks", "int", 0, 20, "a whole number of ticks, e.g. 2"),
     ("adaptive", "reapply_gap_pct", "float", 0.0, 50.0, "a percentage, e.g. 10.0"),
     ("adaptive", "anticipate_release_ticks", "int", 0, 10, "a whole number of ticks, e.g. 2"),
+    ("adaptive", "bogie_pitch_m", "float", 1.0, 100.0, "a distance in m, e.g. 15.3"),
+    ("adaptive", "anticipate_follow_margin_m", "float", 0.0, 100.0, "a distance in m, e.g. 3.0"),
     ("adaptive", "step_pulse_ms", "int", 0, 250, "a pulse in ms, e.g. 30 (0: a whole tick)"),
     ("adaptive", "quick_pulse_ms", "int", 0, 250, "a pulse in ms, e.g. 30 (0: a whole tick)"),
     ("adaptive", "break_pulse_ms", "int", 0, 250, "a pulse in ms, e.g. 30 (0: a whole tick)"),

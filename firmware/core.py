@@ -178,6 +178,8 @@ def _init_adaptive(st: CoreState, cal: Calibration) -> None:
     st.near_max = min(0xFF, max(st.reapply_hold_near, 2 * (st.safety_ticks - 5) // 3))
     st.reapply_gap = to_fixed(cal.reapply_gap_pct / 100.0, q)
     st.anticipate = cal.anticipate_release_ticks
+    st.bogie_pitch = to_fixed(cal.bogie_pitch_m, q)
+    st.follow_margin = to_fixed(cal.anticipate_follow_margin_m, q)
     st.tick_ms = max(1, round(cal.tick_period_s * 1000.0))
     st.step_pulse = cal.step_pulse_ms
     st.quick_pulse = cal.quick_pulse_ms
@@ -336,6 +338,7 @@ def reset(state: CoreState) -> None:
         st.since_release[b] = 0
         st.rising[b] = 0
         st.rail_back[b] = 0
+        st.follow[b] = 0
         b += 1
 
 

@@ -129,6 +129,7 @@ _VAR_LISTS = (
     "since_release",
     "rising",
     "rail_back",
+    "follow",
     "pulse",
 )
 
@@ -206,6 +207,10 @@ class CoreVars:
       rail_back[b]    uint8  the rail under the bogie came back: it re-applies in
                              quick steps up to the full application (firmware.
                              adaptive, "rail coming back")
+      follow[b]       int32  Q16.16 m the wagon still travels before the bogie has
+                             passed the spot where another one ran away from the
+                             full application; it steps no pressure up before
+                             (firmware.adaptive, "anticipation"); 0: none
       pulse[b]        uint8  ms of this tick's fill before the bogie holds (0: the
                              whole tick; CoreOutputs.pulse_ms)
     """
@@ -258,6 +263,7 @@ class CoreVars:
         self.since_release: list[int] = [0] * N_BOGIES
         self.rising: list[int] = [0] * N_BOGIES
         self.rail_back: list[int] = [0] * N_BOGIES
+        self.follow: list[int] = [0] * N_BOGIES
         self.pulse: list[int] = [0] * N_BOGIES
 
     def copy_from(self, other: CoreVars) -> None:
@@ -296,6 +302,8 @@ ADAPTIVE_CONSTANTS = (
     "step_runaway",
     "near_max",
     "anticipate",
+    "bogie_pitch",
+    "follow_margin",
     "tick_ms",
     "step_pulse",
     "quick_pulse",
@@ -367,6 +375,9 @@ class CoreState(CoreVars):
                              one before the safety timer; at least reapply_hold_near
       anticipate      uint8  release ticks of the other bogies at the full application
                              when one runs away from it
+      bogie_pitch     int32  Q16.16 m between neighbouring bogies' centres (> 0)
+      follow_margin   int32  Q16.16 m (>= 0) a follower travels past the pitch before
+                             it steps up again after an anticipated release
       tick_ms         uint16 the tick period in ms (> 0; a pulse's share of a tick)
       step_pulse      uint8  ms of a slow re-application step's fill (0: a whole tick)
       quick_pulse     uint8  ms of a quick re-application step's fill (0: a whole tick)
@@ -445,6 +456,8 @@ class CoreState(CoreVars):
         self.step_runaway: int = 0
         self.near_max: int = 0
         self.anticipate: int = 0
+        self.bogie_pitch: int = 0
+        self.follow_margin: int = 0
         self.tick_ms: int = 100
         self.step_pulse: int = 0
         self.quick_pulse: int = 0

@@ -279,6 +279,8 @@ class AdaptiveParams:
     step_runaway_ticks: int = 3
     reapply_gap_pct: float = 10.0
     anticipate_release_ticks: int = 2
+    bogie_pitch_m: float = 15.3
+    anticipate_follow_margin_m: float = 0.0
     step_pulse_ms: int = 0
     quick_pulse_ms: int = 0
     break_pulse_ms: int = 0
@@ -392,6 +394,7 @@ class FloatAdaptive(FloatCore):
         self.since_release = [0] * 3  # ticks since the bogie's last release tick
         self.rising = [False] * 3  # a wheelset re-accelerated, own speed rising, last tick
         self.rail_back = [False] * 3  # the rail came back: quick steps to the full
+        self.follow = [0.0] * 3  # m still to travel before an anticipated bogie steps up
         self.pulse = [0] * 3  # ms of this tick's fill before the bogie holds (0: the tick)
         self.near = False  # a comparison lay within EPS of its threshold (tests stop there)
         self.probe: int | None = None  # the power-up probe's bogie; 3: over; None: undecided
@@ -400,6 +403,7 @@ class FloatAdaptive(FloatCore):
     CREEP_EPS = 5e-4  # creep (1 = 100 %): fixed-point creep error is below 2e-4
     DV_EPS = 5e-4  # m/s per tick: fixed-point speed change error is below 2e-4
     DEEP_SLIDE = 0.5  # creep above which recovery needs the wheel's own speed to rise
+    DIST_EPS = 0.02  # m: a follower's distance, v_est's fixed-point error over 300 ticks
     PRESS_EPS = 5e-3  # bar: fixed-point pressure estimate error after 200 ticks, well below
 
     def _near(self, x: float, limit: float, eps: float) -> None:
@@ -561,6 +565,11 @@ class FloatAdaptive(FloatCore):
                         self._near(self.p_est[k], full_end, self.PRESS_EPS)
                         if self.p_est[k] >= full_end:
                             self.prevent[k] = self.p.anticipate_release_ticks
+                            if self.prevent[k]:
+                                self.follow[k] = (
+                                    self.p.bogie_pitch_m * abs(k - b)
+                                    + self.p.anticipate_follow_margin_m
+                                )
             return mode
         if self.prevent[b] == 0 or mode == BOGIE_OFF:
             return mode
@@ -653,7 +662,12 @@ class FloatAdaptive(FloatCore):
         p, dt = self.p, self.tick_s
         if not active:
             self.mod[b] = False
+            self.follow[b] = 0.0
             return BOGIE_OFF
+        if self.follow[b] > 0.0:
+            left = self.follow[b] - self.v_est * dt
+            self._near(left, 0.0, self.DIST_EPS)
+            self.follow[b] = max(0.0, left)
         slide_dv, reacc_dv = p.slide_decel_mps2 * dt, p.reaccel_mps2 * dt
         tmin = p.creep_target_min_pct / 100.0
         gate = tmin / 2 if self.mod[b] else tmin / 4  # a runaway's creep: from full, 1/4
@@ -727,6 +741,7 @@ class FloatAdaptive(FloatCore):
                 self.target[b] = max(tmin, min(self.target[b], cmax))
             if mode == BOGIE_RELEASE:
                 self.rail_back[b] = False
+                self.follow[b] = 0.0
                 if self.filled[b] or not self.mod[b]:
                     self.p_slip[b] = pe
                     self.near_hold[b] = self._near_spacing(b)
@@ -740,6 +755,7 @@ class FloatAdaptive(FloatCore):
         if pe >= p_end:
             self.mod[b] = False
             self.rail_back[b] = False
+            self.follow[b] = 0.0
             return BOGIE_FILL
         if recovering:
             return BOGIE_HOLD
@@ -756,7 +772,7 @@ class FloatAdaptive(FloatCore):
         low = max(0.0, min((creep[j] for j in range(6) if self.ready[j]), default=0.0))
         self._near(cmax - low, self.target[b] / 2, ce)
         room = quick or cmax - low < self.target[b] / 2
-        if self.steps[b] >= hold and room:
+        if self.steps[b] >= hold and room and self.follow[b] <= 0.0:
             self.steps[b] = 0
             pulse = p.quick_pulse_ms if quick else p.step_pulse_ms
             self.pulse[b] = self._step_pulse(pe, tick_rise, pulse)

@@ -289,3 +289,40 @@ def test_a_runaway_from_the_full_application_arms_the_other_bogies_at_it() -> No
         st.p_est[b] = st.p_full
     anticipate(st, 0, BOGIE_RELEASE, 1)
     assert anticipate(st, 1, BOGIE_FILL, 0) == BOGIE_FILL
+
+
+def test_a_bogie_released_in_anticipation_steps_up_only_after_passing_the_spot() -> None:
+    """Bogie 0's runaway from the full application sets bogie 1 one pitch and bogie 2
+    two pitches to travel, each plus the margin; at v_est 10 m/s a tick is 1 m of it, and a
+    slow step that is due waits until the distance is gone."""
+    st = core(anticipate_release_ticks=2, bogie_pitch_m=15.3, anticipate_follow_margin_m=2.0)
+    for b in range(3):
+        st.p_est[b] = st.p_full
+    assert anticipate(st, 0, BOGIE_RELEASE, 1) == BOGIE_RELEASE
+    m = 65536  # Q16.16: 1 m
+    pitch = round(15.3 * m)  # the calibration's pitch, rounded to Q16.16 once
+    assert list(st.follow) == [0, pitch + 2 * m, 2 * pitch + 2 * m]
+    for j in range(6):
+        st.ready[j] = 1
+        st.fresh[j] = 0
+    st.v_est = 10 * m  # 1 m per 100 ms tick
+    lim = st.target[2] + st.learned_margin
+    creep = [0] * 6
+    modes = []
+    for _ in range(34):
+        _slow_step_due(st, 2)
+        modes.append(modulate(st, 2, creep, 0, lim, 1))
+    # 32.6 m: 32 ticks leave 0.6 m, the 33rd ends it and steps.
+    assert modes == [BOGIE_HOLD] * 32 + [BOGIE_FILL, BOGIE_FILL]
+    assert st.follow[2] == 0
+    # The bogie's own release (its wheels on that rail) ends the wait at once.
+    st.follow[1] = 5 * m
+    _slow_step_due(st, 1)
+    assert modulate(st, 1, [0, 0, 2 * lim, 0, 0, 0], 0, lim, 1) == BOGIE_RELEASE
+    assert st.follow[1] == 0
+    # No anticipated release, no wait.
+    st = core(anticipate_release_ticks=0)
+    for b in range(3):
+        st.p_est[b] = st.p_full
+    anticipate(st, 0, BOGIE_RELEASE, 1)
+    assert list(st.follow) == [0, 0, 0]

@@ -206,7 +206,7 @@ def test_vector_files_are_the_generators_runs() -> None:
     }
     assert required <= {p.stem for p in FILES}
     total = sum(p.stat().st_size for p in FILES)
-    assert total < 1_000_000, f"vector files total {total} bytes: keep them under 1 MB"
+    assert total < 1_100_000, f"vector files total {total} bytes: keep them under 1.1 MB"
 
 
 @pytest.fixture(scope="module", params=FILES, ids=[p.stem for p in FILES])

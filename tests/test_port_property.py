@@ -80,6 +80,8 @@ def cases(draw: hs.DrawFn) -> Case:
         a_min_modulating_mps2=draw(hs.floats(-10.0, -0.01)),
         a_full_application_mps2=draw(hs.sampled_from([0.1, 1.2, 10.0])),
         a_unbraked_max_mps2=draw(hs.sampled_from([0.0, 0.2, 5.0])),
+        bogie_pitch_m=draw(hs.sampled_from([1.0, 15.3, 100.0])),
+        anticipate_follow_margin_m=draw(hs.sampled_from([0.0, 3.0, 100.0])),
         cylinder_full_bar_g=draw(hs.sampled_from([0.5, 3.6, 10.0])),
         cylinder_volume_l=tuple(draw(hs.sampled_from([1.0, 13.0, 100.0])) for _ in range(3)),
         no_valve_conductance_dm3_s_bar=draw(hs.sampled_from([0.5, 5.0, 10.0, 100.0])),

@@ -144,7 +144,7 @@ class Run:
     name: str  # file stem
     kind: str  # "closed_loop" or "synthetic"
     description: str
-    scenario: str = ""  # plant_sim/scenarios name (closed loop)
+    scenario: str = ""  # plant_sim/scenarios name or MATRIX:CASE (closed loop)
     initial_speed_kmh: float | None = None  # override of the scenario's (closed loop)
     max_ticks: int | None = None  # cut the run after this many ticks
     logic: str = "paper"  # "paper" (paper.toml) or "adaptive" (default.toml)
@@ -222,6 +222,17 @@ ADAPTIVE_RUNS: tuple[Run, ...] = (
         logic="adaptive",
     ),
     Run(
+        "adaptive-drop-45kmh",
+        "closed_loop",
+        "beyond-programme case 4feda55f3b5b (loaded, 45 km/h, dry rail turning degraded at"
+        " 60 m): the leading bogie's runaway from the full application, the anticipated"
+        " release of the other two, and the last bogie holding, without a step, until the"
+        " wagon has travelled two bogie pitches",
+        scenario="beyond-programme:4feda55f3b5b",
+        max_ticks=95,
+        logic="adaptive",
+    ),
+    Run(
         "adaptive-synthetic",
         "synthetic_adaptive",
         "open-loop integer encoders with worn wheels (radii 1.8 % to -2.4 % off the"
@@ -267,15 +278,19 @@ class _Recorder:
 
 
 def closed_loop_rows(run: Run, max_ticks: int | None) -> tuple[Calibration, list[tuple[int, ...]]]:
+    from hil.matrix.build import case_scenario, names_a_case
     from hil.offline import run as run_offline
     from hil.paper_controller import PaperController
     from plant_sim.params import load_params
     from plant_sim.scenario import load_scenario
 
-    sc = load_scenario(run.scenario)
-    if run.initial_speed_kmh is not None:
-        sc = dataclasses.replace(sc, initial_speed_kmh=run.initial_speed_kmh)
-    params = load_params(sc.wagon)
+    if names_a_case(run.scenario):
+        sc, params = case_scenario(run.scenario)
+    else:
+        sc = load_scenario(run.scenario)
+        if run.initial_speed_kmh is not None:
+            sc = dataclasses.replace(sc, initial_speed_kmh=run.initial_speed_kmh)
+        params = load_params(sc.wagon)
     pc = PaperController.from_scenario(sc, str(run.calibration_path), debug=True)
     rec = _Recorder(pc, max_ticks)
     try:

@@ -410,7 +410,13 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     int j;
     if (active == 0u) {
         v->mod_active[b] = 0;
+        v->follow[b] = 0;
         return WSP_BOGIE_OFF;
+    }
+    if (v->follow[b] > 0) {
+        /* The distance of this tick (v_est Q16.16 m/s x tick_ms). */
+        int64_t f = (int64_t)v->follow[b] - (int64_t)v->v_est * c->tick_ms / 1000;
+        v->follow[b] = f > 0 ? (int32_t)f : 0;
     }
     gate = wsp_floor_shr(c->target_min, v->mod_active[b] != 0 ? 1u : 2u);
     for (j = 2 * b; j < 2 * b + 2; j++) {
@@ -490,6 +496,7 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
         }
         if (mode == WSP_BOGIE_RELEASE) {
             v->rail_back[b] = 0;
+            v->follow[b] = 0; /* its own wheels on that rail decide from now */
             /* The first release since a fill: the wheel could not take this pressure. */
             if (v->filled[b] != 0 || v->mod_active[b] == 0) {
                 v->p_slip[b] = p;
@@ -507,6 +514,7 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     if (p >= c->p_end) {
         v->mod_active[b] = 0; /* back at the full application: modulation is over */
         v->rail_back[b] = 0;
+        v->follow[b] = 0;
         return WSP_BOGIE_FILL;
     }
     if (recovering != 0u) {
@@ -541,7 +549,7 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
         low = 0;
     }
     room = (quick != 0u || (int64_t)cmax - low < wsp_floor_shr(v->target[b], 1)) ? 1u : 0u;
-    if (v->step_count[b] >= hold && room != 0u) {
+    if (v->step_count[b] >= hold && room != 0u && v->follow[b] == 0) {
         v->step_count[b] = 0;
         uint32_t pulse = quick != 0u ? c->quick_pulse : c->step_pulse;
         v->pulse[b] = (uint8_t)wsp_step_pulse(st, p, tick_rise, pulse);
@@ -596,6 +604,10 @@ uint32_t wsp_anticipate(wsp_core_state_t *st, int b, uint32_t mode, uint32_t at_
             for (k = 0; k < WSP_N_BOGIES; k++) {
                 if (k != b && wsp_at_full(st, k) != 0u) {
                     v->prevent[k] = c->anticipate;
+                    if (c->anticipate != 0u) {
+                        int32_t d = k > b ? k - b : b - k; /* bogie pitches to the spot */
+                        v->follow[k] = c->bogie_pitch * d + c->follow_margin;
+                    }
                 }
             }
         }

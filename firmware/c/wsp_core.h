@@ -116,6 +116,7 @@ typedef struct wsp_core_vars {
     uint8_t since_release[WSP_N_BOGIES]; /* ticks since the last release (saturating) */
     uint8_t rising[WSP_N_BOGIES];    /* a wheelset re-accelerated on the previous tick */
     uint8_t rail_back[WSP_N_BOGIES]; /* the rail came back: quick steps to full */
+    int32_t follow[WSP_N_BOGIES];    /* Q16.16 m to travel before stepping up again */
     uint8_t pulse[WSP_N_BOGIES];     /* ms of this tick's fill, then hold (0: whole tick) */
 } wsp_core_vars_t;
 
@@ -164,6 +165,8 @@ typedef struct wsp_core_consts {
     uint8_t step_runaway; /* hold ticks after a step within which a runaway is its */
     uint8_t near_max;     /* the most near_hold grows to */
     uint8_t anticipate;  /* release ticks of the others when one runs away from full */
+    int32_t bogie_pitch;   /* Q16.16 m between neighbouring bogies' centres, > 0 */
+    int32_t follow_margin; /* Q16.16 m a follower travels past the pitch, >= 0 */
     uint16_t tick_ms;    /* the tick period in ms (> 0; a pulse's share of a tick) */
     uint8_t step_pulse;  /* ms of a slow re-application step's fill (0: a whole tick) */
     uint8_t quick_pulse; /* ms of a quick re-application step's fill (0: a whole tick) */
