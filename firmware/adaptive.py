@@ -183,7 +183,7 @@ defect) costs the others ``anticipate`` release ticks and a slow re-application.
 not know which way the wagon runs, so it releases every other bogie at once, also one
 that has already passed the spot, and holds that one too for its pitch distance. The
 leading bogie has no warning: a loaded wheel that meets low rail at the full application
-locks for 0.6-1 s at 45-80 km/h before the cylinder vents to what the rail takes (every
+locks for 0.3-1 s at 45-80 km/h before the cylinder vents to what the rail takes (every
 run of both shipped matrices that locks a wheel locks its leading wheelset; one of them
 also the middle bogie's, for 0.1 s). And it cannot tell every wheelset sliding together,
 slower than its bounds, from the wagon's own deceleration: v_est follows the fastest
