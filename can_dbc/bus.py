@@ -83,6 +83,34 @@ def enlarge_receive_buffer(bus: can.BusABC, size: int = 64 << 20) -> int:
     return int(sock.getsockopt(_socket.SOL_SOCKET, _socket.SO_RCVBUF))
 
 
+# Linux's SO_MEMINFO (asm-generic/socket.h): a socket's memory counters, u32 each, in
+# the order of enum sk_meminfo (linux/sock_diag.h); SK_MEMINFO_DROPS is the ninth, the
+# frames the kernel dropped because the receive queue was full.
+SO_MEMINFO = 55
+SK_MEMINFO_VARS = 9
+SK_MEMINFO_DROPS = 8
+
+
+def receive_drops(bus: can.BusABC) -> int | None:
+    """Frames the kernel dropped on a SocketCAN bus's socket since it opened, because its
+    receive queue was full (a reader that fell behind); None where the bus has no
+    socket or the kernel does not count them. A recorder that lost frames wrote an
+    incomplete trace: its caller must say so."""
+    import socket as _socket
+    import struct as _struct
+
+    sock = getattr(bus, "socket", None)
+    if sock is None:
+        return None
+    try:
+        raw = sock.getsockopt(_socket.SOL_SOCKET, SO_MEMINFO, 4 * SK_MEMINFO_VARS)
+    except OSError:
+        return None
+    if len(raw) < 4 * SK_MEMINFO_VARS:
+        return None
+    return int(_struct.unpack_from(f"={SK_MEMINFO_VARS}I", raw)[SK_MEMINFO_DROPS])
+
+
 try:  # SocketCAN exists on Linux only
     from can.interfaces.socketcan.socketcan import SocketcanBus, build_can_frame, capture_message
 except ImportError:  # pragma: no cover - not Linux

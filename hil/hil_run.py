@@ -27,7 +27,7 @@ from typing import IO, Any
 import can
 
 from can_dbc import SyncReader
-from can_dbc.bus import BusIO, enlarge_receive_buffer, open_bus
+from can_dbc.bus import BusIO, enlarge_receive_buffer, open_bus, receive_drops
 from hil import firmwares
 from hil.metrics import compute_metrics
 from hil.offline import run as run_offline
@@ -105,7 +105,8 @@ def _wait_ready(proc: subprocess.Popen[str], timeout_s: float, log: IO[str]) -> 
 
 class BurstRecorder(threading.Thread):
     """Drains a bus every `period_s` into listeners; `stop()` drains once more, then
-    stops the listeners (which flushes and closes writers)."""
+    stops the listeners (which flushes and closes writers) and reads how many frames the
+    kernel dropped before the recorder read them (`dropped`; None where not counted)."""
 
     def __init__(self, bus: can.BusABC, listeners: list[can.Listener], period_s: float = 0.02):
         super().__init__(name="recorder", daemon=True)
@@ -115,6 +116,7 @@ class BurstRecorder(threading.Thread):
         self.period_s = period_s
         self._stopping = threading.Event()
         self.error: str = ""
+        self.dropped: int | None = None
 
     def _drain(self) -> None:
         while True:
@@ -135,8 +137,23 @@ class BurstRecorder(threading.Thread):
     def stop(self) -> None:
         self._stopping.set()
         self.join(10.0)
+        self.dropped = receive_drops(self.bus)
         for listener in self.listeners:
             listener.stop()
+
+
+def dropped_frames_error(out: Path, dropped: dict[str, int | None]) -> str:
+    """The message for a trace the kernel dropped frames from ("" if none did): which
+    file, how many, and what to do."""
+    lost = {name: n for name, n in dropped.items() if n}
+    if not lost:
+        return ""
+    names = ", ".join(f"{out / name}: {n} frames" for name, n in lost.items())
+    return (
+        f"error: the recorder fell behind and the kernel dropped frames before it read "
+        f"them ({names}); the trace is incomplete. Run again with fewer frames on the bus "
+        f"(--tick-latches-only, --truth-period 0.1) or on a less loaded machine."
+    )
 
 
 class _Activity(can.Listener):
@@ -444,6 +461,7 @@ def run_hil_fault(st: HilSettings) -> tuple[int, dict[str, Any]]:
             gw_log.write(gw.stdout.read() or "")
         for rec in recorders:
             rec.stop()
+        dropped = {"trace.log": recorders[0].dropped, "trace_fw.log": recorders[1].dropped}
         for bus in rec_buses:
             bus.shutdown()
         fw_log.close()
@@ -467,11 +485,15 @@ def run_hil_fault(st: HilSettings) -> tuple[int, dict[str, Any]]:
             "firmware_exits": fw_exits,
             "plant_exit": rc_plant,
             "gateway_exit": rc_gw,
+            "recorder_dropped_frames": dropped,
         }
     )
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    lost = dropped_frames_error(out, dropped)
+    if lost:
+        print(lost, file=sys.stderr)
     ok = rc_plant == 0 and rc_fw == 0 and rc_gw == 0 and metrics.get("stopped") is True
-    return (0 if ok else 1), metrics
+    return (0 if ok and not lost else 1), metrics
 
 
 def run_hil(st: HilSettings) -> tuple[int, dict[str, Any]]:
@@ -519,6 +541,7 @@ def run_hil(st: HilSettings) -> tuple[int, dict[str, Any]]:
         if fw is not None and fw.stdout is not None:
             fw_log.write(fw.stdout.read() or "")
         notifier.stop()  # also stops (flushes and closes) both writers
+        dropped = {"trace.log": notifier.dropped}
         rec_bus.shutdown()
         fw_log.close()
         plant_log.close()
@@ -529,8 +552,12 @@ def run_hil(st: HilSettings) -> tuple[int, dict[str, Any]]:
             "wall_time_s": round(wall, 3),
             "firmware_exit": rc_fw,
             "plant_exit": rc_plant,
+            "recorder_dropped_frames": dropped,
         }
     )
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    lost = dropped_frames_error(out, dropped)
+    if lost:
+        print(lost, file=sys.stderr)
     ok = rc_plant == 0 and rc_fw == 0 and metrics.get("stopped") is True
-    return (0 if ok else 1), metrics
+    return (0 if ok and not lost else 1), metrics

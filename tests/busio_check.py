@@ -6,13 +6,14 @@ module itself (no test_ prefix)."""
 from __future__ import annotations
 
 import json
+import socket
 import sys
 import time
 from pathlib import Path
 
 import can
 
-from can_dbc.bus import BusIO, enlarge_receive_buffer
+from can_dbc.bus import BusIO, enlarge_receive_buffer, receive_drops
 
 FRAMES = [
     {"arbitration_id": 0x101, "data": bytes(range(8)), "is_extended_id": False},
@@ -72,7 +73,18 @@ def main(out: Path) -> int:
     ]  # fmt: skip
     result["rcvbuf"] = enlarge_receive_buffer(rx_plain)
     result["rmem_max"] = int(Path("/proc/sys/net/core/rmem_max").read_text())
-    for b in (tx, rx_fast, rx_plain):
+    # A reader with the smallest queue the kernel allows, never read while 200 frames
+    # pass: the kernel drops most of them, and says so; the large queue drops none.
+    rx_small = can.Bus(interface="socketcan", channel="vcan0")
+    rx_small.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1)
+    rx_large = can.Bus(interface="socketcan", channel="vcan0")
+    enlarge_receive_buffer(rx_large)
+    for k in range(200):
+        io_tx.send(can.Message(arbitration_id=0x300, data=k.to_bytes(2, "big")))
+    time.sleep(0.1)
+    result["drops_small"] = receive_drops(rx_small)
+    result["drops_large"] = receive_drops(rx_large)
+    for b in (tx, rx_fast, rx_plain, rx_small, rx_large):
         b.shutdown()
     out.write_text(json.dumps(result) + "\n")
     return 0

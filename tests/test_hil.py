@@ -283,6 +283,18 @@ def test_busio_reads_and_writes_vcan0_as_python_can_does(hil_out: Path) -> None:
         assert 0 <= fast["timestamp_age_s"] < 5  # kernel receive time stamps, wall clock
 
 
+def test_the_kernel_counts_the_frames_a_full_receive_queue_dropped(hil_out: Path) -> None:
+    """receive_drops reads SO_MEMINFO's drop counter: a reader that never reads with the
+    smallest queue loses most of 200 frames, one with the recorder's queue none, and a
+    full-latch lockstep run's recorder none."""
+    r = json.loads((hil_out / "busio.json").read_text())
+    assert r["drops_small"] is not None and r["drops_small"] > 100
+    assert r["drops_large"] == 0
+    assert _metrics(hil_out, "degraded_full_lockstep")["recorder_dropped_frames"] == {
+        "trace.log": 0
+    }
+
+
 def test_a_recorder_receive_buffer_is_not_capped_at_rmem_max(hil_out: Path) -> None:
     """As root, enlarge_receive_buffer sets 64 MiB (the kernel doubles it) past
     net.core.rmem_max: capped there (8 MiB in the UML guest), a full-latch lockstep
