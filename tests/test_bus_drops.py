@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import can
+import pytest
 
 from can_dbc.bus import receive_drops
 from hil.hil_run import dropped_frames_error
@@ -26,3 +27,14 @@ def test_dropped_frames_name_the_trace_and_the_remedy(tmp_path: Path) -> None:
     assert str(tmp_path / "trace_fw.log") in msg and "17 frames" in msg
     assert "trace.log:" not in msg.replace("trace_fw.log", "")
     assert "incomplete" in msg and "--tick-latches-only" in msg
+
+
+def test_wsp_hil_prints_the_recorders_dropped_frames(capsys: pytest.CaptureFixture[str]) -> None:
+    from hil.cli.hil import _print_summary
+
+    base = {"mode": "lockstep", "frames_recorded": 100, "wall_time_s": 1.0}
+    _print_summary({**base, "recorder_dropped_frames": {"trace.log": 3, "trace_fw.log": 4}})
+    _print_summary({**base, "recorder_dropped_frames": {"trace.log": None}})
+    out = capsys.readouterr().out
+    assert "frames recorded 100 (dropped 7)" in out
+    assert "frames recorded 100 (drops not counted)" in out

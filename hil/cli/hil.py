@@ -188,9 +188,13 @@ def _print_summary(m: dict[str, Any]) -> None:
         f"HIL {m.get('mode')} run of {m.get('scenario')} on {m.get('interface')}:{m.get('channel')}"
     )
     print(format_table({f"hil {m.get('controller')}": m}))
+    dropped = m.get("recorder_dropped_frames") or {}
+    counted = [n for n in dropped.values() if n is not None]
+    lost = f"dropped {sum(counted)}" if counted else "drops not counted"
     print(
-        f"frames recorded {m.get('frames_recorded')}, wall time {m.get('wall_time_s')} s, "
-        f"firmware exit {m.get('firmware_exit')}, plant exit {m.get('plant_exit')}"
+        f"frames recorded {m.get('frames_recorded')} ({lost}), wall time "
+        f"{m.get('wall_time_s')} s, firmware exit {m.get('firmware_exit')}, plant exit "
+        f"{m.get('plant_exit')}"
     )
     diag = m.get("diagnostics")
     if diag:
