@@ -142,6 +142,14 @@ class BurstRecorder(threading.Thread):
             listener.stop()
 
 
+def report_dropped_frames(out: Path, dropped: dict[str, int | None]) -> bool:
+    """Print dropped_frames_error to stderr if a trace lost frames; True if one did."""
+    lost = dropped_frames_error(out, dropped)
+    if lost:
+        print(lost, file=sys.stderr)
+    return bool(lost)
+
+
 def dropped_frames_error(out: Path, dropped: dict[str, int | None]) -> str:
     """The message for a trace the kernel dropped frames from ("" if none did): which
     file, how many, and what to do."""
@@ -354,7 +362,7 @@ def run_hil_fault(st: HilSettings) -> tuple[int, dict[str, Any]]:
         open_bus(None, **ifc, channel=st.channel),
         open_bus(None, **ifc, channel=st.fault_channel),
     ]
-    recorders = []
+    recorders: dict[str, BurstRecorder] = {}  # by the trace file each writes
     watch = _Activity()
     syncs = _SyncWatch()
     for bus, name, extra in (
@@ -365,7 +373,7 @@ def run_hil_fault(st: HilSettings) -> tuple[int, dict[str, Any]]:
         writer = can.CanutilsLogWriter(str(out / name), channel=bus.channel_info)
         rec = BurstRecorder(bus, [writer, *extra])
         rec.start()
-        recorders.append(rec)
+        recorders[name] = rec
     fw_log: IO[str] = open(out / "firmware.log", "w")
     plant_log: IO[str] = open(out / "plant.log", "w")
     gw_log: IO[str] = open(out / "gateway.log", "w")
@@ -459,9 +467,9 @@ def run_hil_fault(st: HilSettings) -> tuple[int, dict[str, Any]]:
             fw_log.write(fw.stdout.read() or "")
         if gw is not None and gw.stdout is not None:
             gw_log.write(gw.stdout.read() or "")
-        for rec in recorders:
+        for rec in recorders.values():
             rec.stop()
-        dropped = {"trace.log": recorders[0].dropped, "trace_fw.log": recorders[1].dropped}
+        dropped = {name: rec.dropped for name, rec in recorders.items()}
         for bus in rec_buses:
             bus.shutdown()
         fw_log.close()
@@ -489,9 +497,7 @@ def run_hil_fault(st: HilSettings) -> tuple[int, dict[str, Any]]:
         }
     )
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    lost = dropped_frames_error(out, dropped)
-    if lost:
-        print(lost, file=sys.stderr)
+    lost = report_dropped_frames(out, dropped)
     ok = rc_plant == 0 and rc_fw == 0 and rc_gw == 0 and metrics.get("stopped") is True
     return (0 if ok and not lost else 1), metrics
 
@@ -556,8 +562,6 @@ def run_hil(st: HilSettings) -> tuple[int, dict[str, Any]]:
         }
     )
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    lost = dropped_frames_error(out, dropped)
-    if lost:
-        print(lost, file=sys.stderr)
+    lost = report_dropped_frames(out, dropped)
     ok = rc_plant == 0 and rc_fw == 0 and metrics.get("stopped") is True
     return (0 if ok and not lost else 1), metrics

@@ -23,7 +23,7 @@ from realtime_checks import assert_no_release_above_edge_timing_speed
 from can_dbc import Codec
 from firmware import core, nvm
 from firmware.fixed import WHEEL_FACTOR_ONE, WHEEL_FACTOR_SHIFT
-from hil.matrix.build import case_scenario, names_a_case
+from hil.matrix.build import scenario_and_wagon
 from hil.offline import make_controller, run, simulate
 from hil.replay import replay_file
 from hil.trace import read_trace
@@ -98,11 +98,7 @@ def _offline_ticks(
     """The in-process run's valve command per tick, and its stopping distance; the
     board first given ``factors`` (core.load_factors) when named, as the firmware
     process does with its NVM."""
-    if names_a_case(scenario):
-        sc, params = case_scenario(scenario)
-    else:
-        sc = load_scenario(scenario)
-        params = load_params(sc.wagon)
+    sc, params = scenario_and_wagon(scenario)
     ctl = make_controller(controller, sc)
     if ctl is not None:
         if factors is not None:

@@ -278,19 +278,13 @@ class _Recorder:
 
 
 def closed_loop_rows(run: Run, max_ticks: int | None) -> tuple[Calibration, list[tuple[int, ...]]]:
-    from hil.matrix.build import case_scenario, names_a_case
+    from hil.matrix.build import scenario_and_wagon
     from hil.offline import run as run_offline
     from hil.paper_controller import PaperController
-    from plant_sim.params import load_params
-    from plant_sim.scenario import load_scenario
 
-    if names_a_case(run.scenario):
-        sc, params = case_scenario(run.scenario)
-    else:
-        sc = load_scenario(run.scenario)
-        if run.initial_speed_kmh is not None:
-            sc = dataclasses.replace(sc, initial_speed_kmh=run.initial_speed_kmh)
-        params = load_params(sc.wagon)
+    sc, params = scenario_and_wagon(run.scenario)
+    if run.initial_speed_kmh is not None:
+        sc = dataclasses.replace(sc, initial_speed_kmh=run.initial_speed_kmh)
     pc = PaperController.from_scenario(sc, str(run.calibration_path), debug=True)
     rec = _Recorder(pc, max_ticks)
     try:

@@ -32,6 +32,7 @@ from plant_sim.scenario import (
     Encoders,
     RunSettings,
     Scenario,
+    load_scenario,
     resolve_scenario_path,
 )
 from plant_sim.tomlfields import to_toml
@@ -106,6 +107,15 @@ def names_a_case(scenario: str) -> bool:
     """True if a --scenario argument names a matrix case (MATRIX:CASE) rather than a
     scenario: it has a colon and no scenario file of that name or path exists."""
     return ":" in scenario and not resolve_scenario_path(scenario).exists()
+
+
+def scenario_and_wagon(ref: str) -> tuple[Scenario, WagonParams]:
+    """What a --scenario argument names: a matrix case (MATRIX:CASE, ``case_scenario``)
+    or a scenario name or file with the wagon it names."""
+    if names_a_case(ref):
+        return case_scenario(ref)
+    sc = load_scenario(ref)
+    return sc, load_params(sc.wagon)
 
 
 def case_scenario(ref: str) -> tuple[Scenario, WagonParams]:
