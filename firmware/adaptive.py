@@ -109,13 +109,18 @@ Modulation per bogie, from creep and from each wheelset's speed change against v
   timer of power-up with no reading missed yet (``clean_run`` equal to ``tick``),
   after half the timer less a tick;
 - rail coming back: a wheelset of a modulating bogie that starts to spin up (faster
-  than ``reacc_dv`` against v_est, its own speed rising, and not on the tick before)
-  more than ``reapply_hold`` ticks after the bogie's last release is not answering
-  that release (the valves and cylinder pass a step on in about two ticks): the rail
-  under it came back (``rail_back``).  The bogie then re-applies in quick steps, one
-  fill tick every ``reapply_hold`` + 1 ticks, up to the full application, instead of
-  the slow steps toward a pressure that low rail took; a runaway (a release) ends
-  it.  A bogie that holds at the low rail's peak onto dry rail otherwise brakes the
+  than ``back_dv`` against v_est, its own speed rising, and not past ``reacc_dv`` on
+  the tick before) more than ``reapply_hold`` ticks after the bogie's last release is
+  not answering that release (the valves and cylinder pass a step on in about two
+  ticks): the rail under it came back (``rail_back``).  Dry rail gives a wheel at the
+  low rail's peak creep more force than the brake and spins it up at about 0.8-2 m/s^2
+  against v_est (the default matrix's alternating rail); a wheel on uniform low rail
+  that comes back late from a release spins up at 0.5-0.8, and taken for the rail it
+  would fill in quick steps into the next runaway (``back_dv`` above ``reacc_dv``;
+  docs/physics.md, "The rail coming back").  The bogie then re-applies in quick
+  steps, one fill tick every ``reapply_hold`` + 1 ticks, up to the full application,
+  instead of the slow steps toward a pressure that low rail took; a runaway (a
+  release) ends it.  A bogie that holds at the low rail's peak onto dry rail otherwise brakes the
   dry stretch at that pressure for as long as the slow steps take (on a 50 m patch
   at 100 km/h, 6 s against under 2 s).  After a release, the wheels spin up within
   a tick or two of it, which this does not take for the rail;
@@ -624,6 +629,7 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     recovering = 0  # uint8, wheelsets re-accelerating faster than reacc_dv
     sliding = 0  # uint8, wheelsets running away (deceleration rule)
     rising = 0  # uint8, wheelsets re-accelerating with their own speed rising
+    spinning = 0  # uint8, of those, wheelsets spinning up faster than back_dv
     easing = 0  # uint8, wheelsets over the limit decelerating less than v_est
     # The creep a runaway must also show: half the lowest target while the bogie
     # modulates, a quarter from the full application (a wheel entering low rail there
@@ -647,6 +653,8 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
             sliding += slide_j
             if r > st.reacc_dv and dvs[j] > 0:
                 rising += 1
+                if r > st.back_dv:
+                    spinning += 1
             if r > st.reacc_dv and (dvs[j] > 0 or c <= DEEP_SLIDE):
                 recovering += 1
             elif e > 0 or slide_j != 0:
@@ -661,14 +669,14 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
     elif st.since_release[b] < STEP_MAX:
         st.since_release[b] += 1
     if (
-        rising != 0
+        spinning != 0
         and st.rising[b] == 0
         and sliding == 0
         and st.mod_active[b] != 0
         and st.since_release[b] > st.reapply_hold
     ):
-        # A wheel starts to spin up long after the last release could act: the rail
-        # under it came back.
+        # A wheel starts to spin up, and fast, long after the last release could act:
+        # the rail under it came back.
         st.rail_back[b] = 1
     st.rising[b] = 1 if rising != 0 else 0
     if exc > 0 or sliding != 0:

@@ -141,6 +141,9 @@ class Calibration:
     """m/s^2, a wheel decelerating this much faster than v_est is sliding away: release."""
     reaccel_mps2: float = 1.0
     """m/s^2, a wheel re-accelerating this much faster than v_est is recovering: hold."""
+    rail_back_accel_mps2: float = 0.75
+    """m/s^2, a wheel of a modulating bogie that starts to spin up this much faster than
+    v_est, long after the last release, marks the rail come back: quick steps."""
     reapply_hold_ticks: int = 2
     """ticks of hold between two one-tick fill steps on the way back to just below the
     pressure of the last runaway, and the shortest spacing of the slow steps above it."""
@@ -237,6 +240,7 @@ _OPTIONAL: tuple[tuple[str, str, str, float, float, str], ...] = (
     ("adaptive", "learned_margin_pct", "float", 0.0, 10.0, "percent creep, e.g. 0.5"),
     ("adaptive", "slide_decel_mps2", "float", 0.2, 50.0, "an acceleration, e.g. 3.0"),
     ("adaptive", "reaccel_mps2", "float", 0.1, 50.0, "an acceleration, e.g. 1.0"),
+    ("adaptive", "rail_back_accel_mps2", "float", 0.1, 50.0, "an acceleration, e.g. 0.75"),
     ("adaptive", "reapply_hold_ticks", "int", 0, 20, "a whole number of ticks, e.g. 3"),
     ("adaptive", "reapply_hold_near_ticks", "int", 0, 40, "a whole number of ticks, e.g. 8"),
     ("adaptive", "step_runaway_ticks", "int", 0, 20, "a whole number of ticks, e.g. 2"),

@@ -169,6 +169,7 @@ def _init_adaptive(st: CoreState, cal: Calibration) -> None:
     st.target_rise = to_fixed(cal.target_rise_pct_per_s / 100.0 * dt, q)
     st.slide_dv = to_fixed(cal.slide_decel_mps2 * dt, q)
     st.reacc_dv = to_fixed(cal.reaccel_mps2 * dt, q)
+    st.back_dv = to_fixed(cal.rail_back_accel_mps2 * dt, q)
     st.reapply_hold = cal.reapply_hold_ticks
     st.reapply_hold_near = cal.reapply_hold_near_ticks
     st.step_runaway = cal.step_runaway_ticks

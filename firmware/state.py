@@ -296,6 +296,7 @@ ADAPTIVE_CONSTANTS = (
     "target_rise",
     "slide_dv",
     "reacc_dv",
+    "back_dv",
     "reapply_hold",
     "reapply_hold_near",
     "reapply_gap",
@@ -364,6 +365,7 @@ class CoreState(CoreVars):
       target_rise     int32  Q16 per tick, climb of the target while stable
       slide_dv        int32  Q16.16 m/s per tick (> 0), wheel-below-vehicle decel limit
       reacc_dv        int32  Q16.16 m/s per tick (> 0), re-acceleration that means recovery
+      back_dv         int32  Q16.16 m/s per tick (> 0), spin-up that marks the rail come back
       reapply_hold    uint8  hold ticks between two quick fill steps, and the shortest
                              spacing of the slow ones
       reapply_hold_near uint8 hold ticks before the first slow step after a runaway
@@ -450,6 +452,7 @@ class CoreState(CoreVars):
         self.target_rise: int = 0
         self.slide_dv: int = 0
         self.reacc_dv: int = 0
+        self.back_dv: int = 0
         self.reapply_hold: int = 0
         self.reapply_hold_near: int = 0
         self.reapply_gap: int = 0

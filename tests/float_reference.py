@@ -274,6 +274,7 @@ class AdaptiveParams:
     learned_margin_pct: float = 0.5
     slide_decel_mps2: float = 1.5
     reaccel_mps2: float = 1.0
+    rail_back_accel_mps2: float = 0.75
     reapply_hold_ticks: int = 2
     reapply_hold_near_ticks: int = 16
     step_runaway_ticks: int = 3
@@ -669,6 +670,7 @@ class FloatAdaptive(FloatCore):
             self._near(left, 0.0, self.DIST_EPS)
             self.follow[b] = max(0.0, left)
         slide_dv, reacc_dv = p.slide_decel_mps2 * dt, p.reaccel_mps2 * dt
+        back_dv = p.rail_back_accel_mps2 * dt
         tmin = p.creep_target_min_pct / 100.0
         gate = tmin / 2 if self.mod[b] else tmin / 4  # a runaway's creep: from full, 1/4
         wheels = [j for j in (2 * b, 2 * b + 1) if self.ready[j]]
@@ -687,6 +689,7 @@ class FloatAdaptive(FloatCore):
                 (rel[j], -slide_dv, de),
                 (rel[j], -slide_dv / 2, de),
                 (rel[j], reacc_dv, de),
+                (rel[j], back_dv, de),
                 (creep[j], self.DEEP_SLIDE, ce),
             ):
                 self._near(x, lim_x, eps)
@@ -707,12 +710,14 @@ class FloatAdaptive(FloatCore):
         recovering = bool(back)
         prev = self.prev_mode[b]
         pe, m = self.p_est[b], self.model
-        # A wheel that starts to spin up (its own speed rising) more than
-        # reapply_hold_ticks after the bogie's last release: the rail came back.
+        # A wheel that starts to spin up (its own speed rising) faster than back_dv
+        # more than reapply_hold_ticks after the bogie's last release: the rail came
+        # back.
         self.since_release[b] = 0 if prev == BOGIE_RELEASE else min(255, self.since_release[b] + 1)
         rising = any(rel[j] > reacc_dv and dv[j] > 0.0 for j in wheels)
+        spinning = any(rel[j] > max(reacc_dv, back_dv) and dv[j] > 0.0 for j in wheels)
         if (
-            rising
+            spinning
             and not self.rising[b]
             and not sliding
             and self.mod[b]

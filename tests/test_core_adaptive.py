@@ -774,11 +774,13 @@ def test_a_wheel_spinning_up_long_after_a_release_marks_the_rail_come_back() -> 
     a runaway at 3.1 bar, so the next step (0.1 bar or more) is above 93 % of 3.1 bar:
     a slow step, 16 hold ticks away.  Its wheelset 0 now re-accelerates: +0.1 m/s per
     tick while v_est falls 0.07 (0.17 above v_est, past reaccel's 0.05; its own
-    speed rising).  Eight ticks after the last release no release can be acting yet,
-    so the rail under it came back: the bogie holds this tick (the wheel recovers),
-    and the next step is a quick one, after reapply_hold (2) hold ticks.  The same
-    spin-up two ticks after a release is that release's (no change), and so is a
-    wheel that was already spinning up on the tick before."""
+    speed rising; past rail_back_accel's 0.075 too).  Eight ticks after the last
+    release no release can be acting yet, so the rail under it came back: the bogie
+    holds this tick (the wheel recovers), and the next step is a quick one, after
+    reapply_hold (2) hold ticks.  The same spin-up two ticks after a release is that
+    release's (no change), and so is a wheel that was already spinning up on the
+    tick before, and a wheel spinning up at 0.06 m/s per tick above v_est,
+    recovering but slower than the rail's return."""
     from firmware.adaptive import modulate
     from firmware.slide_logic import BOGIE_FILL, BOGIE_HOLD, BOGIE_RELEASE
 
@@ -809,6 +811,16 @@ def test_a_wheel_spinning_up_long_after_a_release_marks_the_rail_come_back() -> 
         st, creep, lim = bogie(since, before)
         assert modulate(st, 0, creep, dv_est, lim, 1) == BOGIE_HOLD
         assert st.rail_back[0] == 0
+    # A wheel coming back late from a release on uniform low rail spins up slowly: at
+    # 0.6 m/s^2 above v_est (past reaccel's 0.5, below rail_back_accel's 0.75) it is
+    # recovering (the bogie holds) but no sign of the rail.
+    # (its own speed rising 0.03 m/s per tick while v_est falls 0.03).
+    st, creep, lim = bogie(7, 0)
+    assert st.reacc_dv < round(0.06 * 65536) < st.back_dv, (st.reacc_dv, st.back_dv)
+    slow_dv_est = -round(0.03 * 65536)
+    st.wheel_dv[0], st.wheel_dv[1] = round(0.03 * 65536), slow_dv_est
+    assert modulate(st, 0, creep, slow_dv_est, lim, 1) == BOGIE_HOLD
+    assert st.rail_back[0] == 0 and st.rising[0] == 1
     # A release ends it.
     st, creep, lim = bogie(7, 0)
     modulate(st, 0, creep, dv_est, lim, 1)

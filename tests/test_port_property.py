@@ -74,6 +74,7 @@ def cases(draw: hs.DrawFn) -> Case:
         target_rise_pct_per_s=draw(hs.sampled_from([0.0, 1.0, 20.0])),
         slide_decel_mps2=draw(hs.sampled_from([0.2, 3.0, 50.0])),
         reaccel_mps2=draw(hs.sampled_from([0.1, 1.0])),
+        rail_back_accel_mps2=draw(hs.sampled_from([0.1, 0.75, 3.0])),
         reapply_hold_ticks=draw(hs.sampled_from([0, 2, 20])),
         reapply_hold_near_ticks=draw(hs.sampled_from([0, 12, 40])),
         reapply_gap_pct=draw(hs.sampled_from([0.0, 10.0, 50.0])),

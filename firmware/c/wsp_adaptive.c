@@ -394,6 +394,7 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     uint32_t recovering = 0;  /* wheelsets re-accelerating faster than reacc_dv */
     uint32_t sliding = 0;     /* wheelsets running away (deceleration rule) */
     uint32_t rising = 0;      /* wheelsets re-accelerating with their own speed rising */
+    uint32_t spinning = 0;    /* of those, wheelsets spinning up faster than back_dv */
     uint32_t easing = 0;      /* wheelsets over the limit decelerating less than v_est */
     uint32_t prev;
     uint32_t mode;
@@ -444,6 +445,9 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
             sliding += slide_j;
             if (r > c->reacc_dv && v->wheel_dv[j] > 0) {
                 rising += 1u;
+                if (r > c->back_dv) {
+                    spinning += 1u;
+                }
             }
             if (r > c->reacc_dv && (v->wheel_dv[j] > 0 || cj <= WSP_AD_DEEP_SLIDE)) {
                 recovering += 1u;
@@ -462,10 +466,10 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
     } else if (v->since_release[b] < WSP_AD_STEP_MAX) {
         v->since_release[b] = (uint8_t)(v->since_release[b] + 1u);
     }
-    if (rising != 0u && v->rising[b] == 0 && sliding == 0u && v->mod_active[b] != 0 &&
+    if (spinning != 0u && v->rising[b] == 0 && sliding == 0u && v->mod_active[b] != 0 &&
         v->since_release[b] > c->reapply_hold) {
-        /* A wheel starts to spin up long after the last release could act: the rail
-         * under it came back. */
+        /* A wheel starts to spin up, and fast, long after the last release could act:
+         * the rail under it came back. */
         v->rail_back[b] = 1;
     }
     v->rising[b] = rising != 0u ? 1u : 0u;

@@ -159,6 +159,7 @@ typedef struct wsp_core_consts {
     int32_t target_rise;
     int32_t slide_dv;
     int32_t reacc_dv;
+    int32_t back_dv;     /* spin-up against v_est that marks the rail come back, > 0 */
     uint8_t reapply_hold;
     uint8_t reapply_hold_near;
     int32_t reapply_gap; /* Q16 fraction of p_slip */
