@@ -141,7 +141,7 @@ class Calibration:
     """m/s^2, a wheel decelerating this much faster than v_est is sliding away: release."""
     reaccel_mps2: float = 1.0
     """m/s^2, a wheel re-accelerating this much faster than v_est is recovering: hold."""
-    rail_back_accel_mps2: float = 0.75
+    rail_back_accel_mps2: float = 1.0
     """m/s^2, a wheel of a modulating bogie that starts to spin up this much faster than
     v_est, long after the last release, marks the rail come back: quick steps."""
     reapply_hold_ticks: int = 2

@@ -274,7 +274,7 @@ class AdaptiveParams:
     learned_margin_pct: float = 0.5
     slide_decel_mps2: float = 1.5
     reaccel_mps2: float = 1.0
-    rail_back_accel_mps2: float = 0.75
+    rail_back_accel_mps2: float = 1.0
     reapply_hold_ticks: int = 2
     reapply_hold_near_ticks: int = 16
     step_runaway_ticks: int = 3

@@ -774,7 +774,7 @@ def test_a_wheel_spinning_up_long_after_a_release_marks_the_rail_come_back() -> 
     a runaway at 3.1 bar, so the next step (0.1 bar or more) is above 93 % of 3.1 bar:
     a slow step, 16 hold ticks away.  Its wheelset 0 now re-accelerates: +0.1 m/s per
     tick while v_est falls 0.07 (0.17 above v_est, past reaccel's 0.05; its own
-    speed rising; past rail_back_accel's 0.075 too).  Eight ticks after the last
+    speed rising; past rail_back_accel's 0.1 too).  Eight ticks after the last
     release no release can be acting yet, so the rail under it came back: the bogie
     holds this tick (the wheel recovers), and the next step is a quick one, after
     reapply_hold (2) hold ticks.  The same spin-up two ticks after a release is that
@@ -812,7 +812,7 @@ def test_a_wheel_spinning_up_long_after_a_release_marks_the_rail_come_back() -> 
         assert modulate(st, 0, creep, dv_est, lim, 1) == BOGIE_HOLD
         assert st.rail_back[0] == 0
     # A wheel coming back late from a release on uniform low rail spins up slowly: at
-    # 0.6 m/s^2 above v_est (past reaccel's 0.5, below rail_back_accel's 0.75) it is
+    # 0.6 m/s^2 above v_est (past reaccel's 0.5, below rail_back_accel's 1.0) it is
     # recovering (the bogie holds) but no sign of the rail.
     # (its own speed rising 0.03 m/s per tick while v_est falls 0.03).
     st, creep, lim = bogie(7, 0)
