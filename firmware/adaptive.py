@@ -109,21 +109,22 @@ Modulation per bogie, from creep and from each wheelset's speed change against v
   timer of power-up with no reading missed yet (``clean_run`` equal to ``tick``),
   after half the timer less a tick;
 - rail coming back: a wheelset of a modulating bogie that starts to spin up (faster
-  than ``back_dv`` against v_est, its own speed rising, and not past ``reacc_dv`` on
-  the tick before) more than ``reapply_hold`` ticks after the bogie's last release is
-  not answering that release (the valves and cylinder pass a step on in about two
-  ticks): the rail under it came back (``rail_back``).  Dry rail gives a wheel at the
-  low rail's peak creep more force than the brake and spins it up at about 0.8-2 m/s^2
-  against v_est (the default matrix's alternating rail); a wheel on uniform low rail
-  that comes back late from a release spins up at 0.5-0.8, and taken for the rail it
-  would fill in quick steps into the next runaway (``back_dv`` above ``reacc_dv``;
-  docs/physics.md, "The rail coming back").  The bogie then re-applies in quick
-  steps, one fill tick every ``reapply_hold`` + 1 ticks, up to the full application,
-  instead of the slow steps toward a pressure that low rail took; a runaway (a
-  release) ends it.  A bogie that holds at the low rail's peak onto dry rail otherwise brakes the
-  dry stretch at that pressure for as long as the slow steps take (on a 50 m patch
-  at 100 km/h, 6 s against under 2 s).  After a release, the wheels spin up within
-  a tick or two of it, which this does not take for the rail;
+  than ``back_dv`` and ``reacc_dv`` against v_est, its own speed rising, and not past
+  ``reacc_dv`` on the tick before) more than ``reapply_hold`` ticks after the bogie's
+  last release is not answering that release (the valves and cylinder pass a step on
+  in about two ticks): the rail under it came back (``rail_back``).  Dry rail gives a
+  wheel at the low rail's peak creep more force than the brake and spins it up at
+  about 0.8-2 m/s^2 against v_est (the default matrix's alternating rail); a wheel on
+  uniform low rail that comes back late from a release spins up at 0.5-0.8, and,
+  taken for the rail, would be filled in quick steps into the next runaway
+  (``back_dv`` above ``reacc_dv``; docs/physics.md, "The rail coming back").  The
+  bogie then re-applies in quick steps, one fill tick every ``reapply_hold`` + 1
+  ticks, up to the full application, instead of the slow steps toward a pressure
+  that low rail took; a runaway (a release) ends it.  A bogie that holds at the low
+  rail's peak onto dry rail otherwise brakes the dry stretch at that pressure for as
+  long as the slow steps take (on a 50 m patch at 100 km/h, 6 s against under 2 s).
+  After a release, the wheels spin up within a tick or two of it, which this does
+  not take for the rail;
 - anticipation: when a bogie's wheels run away from the full application, every
   other bogie still at it releases ``anticipate`` ticks (``prevent``) and then
   re-applies as after a runaway from the pressure that leaves: the rail that did it

@@ -240,7 +240,7 @@ _OPTIONAL: tuple[tuple[str, str, str, float, float, str], ...] = (
     ("adaptive", "learned_margin_pct", "float", 0.0, 10.0, "percent creep, e.g. 0.5"),
     ("adaptive", "slide_decel_mps2", "float", 0.2, 50.0, "an acceleration, e.g. 3.0"),
     ("adaptive", "reaccel_mps2", "float", 0.1, 50.0, "an acceleration, e.g. 1.0"),
-    ("adaptive", "rail_back_accel_mps2", "float", 0.1, 50.0, "an acceleration, e.g. 0.75"),
+    ("adaptive", "rail_back_accel_mps2", "float", 0.1, 50.0, "an acceleration, e.g. 1.0"),
     ("adaptive", "reapply_hold_ticks", "int", 0, 20, "a whole number of ticks, e.g. 3"),
     ("adaptive", "reapply_hold_near_ticks", "int", 0, 40, "a whole number of ticks, e.g. 8"),
     ("adaptive", "step_runaway_ticks", "int", 0, 20, "a whole number of ticks, e.g. 2"),

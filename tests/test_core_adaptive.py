@@ -812,9 +812,9 @@ def test_a_wheel_spinning_up_long_after_a_release_marks_the_rail_come_back() -> 
         assert modulate(st, 0, creep, dv_est, lim, 1) == BOGIE_HOLD
         assert st.rail_back[0] == 0
     # A wheel coming back late from a release on uniform low rail spins up slowly: at
-    # 0.6 m/s^2 above v_est (past reaccel's 0.5, below rail_back_accel's 1.0) it is
-    # recovering (the bogie holds) but no sign of the rail.
-    # (its own speed rising 0.03 m/s per tick while v_est falls 0.03).
+    # 0.6 m/s^2 above v_est (past reaccel's 0.5, below rail_back_accel's 1.0; its own
+    # speed rising 0.03 m/s per tick while v_est falls 0.03) it is recovering (the
+    # bogie holds) but no sign of the rail.
     st, creep, lim = bogie(7, 0)
     assert st.reacc_dv < round(0.06 * 65536) < st.back_dv, (st.reacc_dv, st.back_dv)
     slow_dv_est = -round(0.03 * 65536)
