@@ -125,17 +125,21 @@ Modulation per bogie, from creep and from each wheelset's speed change against v
   long as the slow steps take (on a 50 m patch at 100 km/h, 6 s against under 2 s).
   After a release, the wheels spin up within a tick or two of it, which this does
   not take for the rail;
-- anticipation: when a bogie's wheels run away from the full application, every
-  other bogie still at it releases ``anticipate`` ticks (``prevent``) and then
-  re-applies as after a runaway from the pressure that leaves: the rail that did it
-  lies ahead of them (the next bogie passes the spot 1-3 s later), and from the full
-  application a loaded wheel on degraded rail locks before the cylinder can vent to
-  what the rail takes.  Such a bogie steps no pressure up until the wagon has
-  travelled ``bogie_pitch`` times its distance in bogies from the one that ran away,
-  plus ``follow_margin`` (``follow``, counted down by v_est each tick): it then stands
-  on the rail that did it, and its own wheels decide (its own release ends the wait at
-  once).  Stepped up before, a bogie two pitches behind (30.6 m, 2.4 s at 45 km/h)
-  meets that rail near the full application again and its leading wheel locks;
+- anticipation: when a bogie's wheels run away (its first release since a fill, or
+  from outside modulation), every other bogie at the full application releases
+  ``anticipate`` ticks (``prevent``) and then re-applies as after a runaway from the
+  pressure that leaves: those bogies stand on rail that takes the full application,
+  the one that ran away on rail that does not, and that rail lies ahead of them (the
+  next bogie passes the spot 1-3 s later); from the full application a loaded wheel
+  on degraded rail locks before the cylinder can vent to what the rail takes.  The
+  bogie that ran away may itself have been modulating (back on good rail, re-applying
+  toward the full application, when the next low stretch came).  Such a bogie steps
+  no pressure up until the wagon has travelled ``bogie_pitch`` times its distance in
+  bogies from the one that ran away, plus ``follow_margin`` (``follow``, counted down
+  by v_est each tick): it then stands on the rail that did it, and its own wheels
+  decide (its own release ends the wait at once).  Stepped up before, a bogie two
+  pitches behind (30.6 m, 2.4 s at 45 km/h) meets that rail near the full application
+  again and its leading wheel locks;
 - not modulating: FILL.  On dry rail without a slide nothing here ever fires.
 Missing readings.  A bogie with a wheelset left out on a tick is passive (OFF, the
 brake applies; firmware.safety), except while it modulates when the wheelset's reading
@@ -188,10 +192,11 @@ anticipation takes a runaway for the rail, so one bogie's slide of its own (a wh
 defect) costs the others ``anticipate`` release ticks and a slow re-application. It does
 not know which way the wagon runs, so it releases every other bogie at once, also one
 that has already passed the spot, and holds that one too for its pitch distance. The
-leading bogie has no warning: a loaded wheel that meets low rail at the full application
-locks for 0.3-1 s at 45-80 km/h before the cylinder vents to what the rail takes (every
-run of both shipped matrices that locks a wheel locks its leading wheelset; one of them
-also the middle bogie's, for 0.1 s). And it cannot tell every wheelset sliding together,
+leading bogie has no warning: a loaded wheel that meets low rail at or near the full
+application locks for 0.3-1 s below about 45 km/h before the cylinder vents to what the
+rail takes (four of the five runs of beyond-programme that lock a wheel lock their
+leading wheelset, at 30-35 km/h; the fifth its middle bogie's, at 5 km/h from the full
+application, where a wheel stops within a tick). And it cannot tell every wheelset sliding together,
 slower than its bounds, from the wagon's own deceleration: v_est follows the fastest
 wheel down within the modulating bound and the pressure bound (``pressure_bound``),
 every creep then reads small, and the bogies hold with their wheels in the slide. The
@@ -373,8 +378,10 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
                 st.mod_active[b] = 0
                 st.prevent[b] = 0
             else:
-                was_full = at_full_application(st, b)
-                mode = anticipate(st, b, modulate(st, b, creep, dv_est, lim, active), was_full)
+                # A release now is a runaway if the bogie has filled since its last
+                # release or did not modulate (modulate's p_slip rule).
+                after_fill = 1 if st.filled[b] != 0 or st.mod_active[b] == 0 else 0
+                mode = anticipate(st, b, modulate(st, b, creep, dv_est, lim, active), after_fill)
             if mode == BOGIE_HOLD and st.out_run[b] >= hold_limit:
                 # A hold that reached its limit ends in one fill step.
                 mode = BOGIE_FILL
@@ -787,15 +794,15 @@ def near_spacing(st: CoreState, b: int) -> int:
     return n
 
 
-def anticipate(st: CoreState, b: int, mode: int, at_full: int) -> int:
+def anticipate(st: CoreState, b: int, mode: int, after_fill: int) -> int:
     """Bogie b's state after the anticipation (module doc): ``mode`` as modulate
-    decided it, ``at_full`` 1 if b was at the full application, not modulating, before
-    this tick.  A runaway from the full application arms ``anticipate`` release ticks
-    on every other bogie at the full application; an armed bogie releases them
-    (unless its own wheels decide) and then re-applies as after a runaway."""
+    decided it, ``after_fill`` 1 if b has filled since its last release or was not
+    modulating before this tick (a release is then a runaway).  A runaway arms ``anticipate``
+    release ticks on every other bogie at the full application; an armed bogie releases
+    them (unless its own wheels decide) and then re-applies as after a runaway."""
     if mode == BOGIE_RELEASE:
         st.prevent[b] = 0
-        if at_full != 0:
+        if after_fill != 0:
             k = 0
             while k < N_BOGIES:
                 if k != b and at_full_application(st, k) != 0:

@@ -199,7 +199,8 @@ class CoreVars:
                              0 until the first runaway)
       filled[b]       uint8  a fill tick since the bogie's last release tick
       prevent[b]      uint8  release ticks still to come because another bogie ran
-                             away from the full application (firmware.adaptive)
+                             away while this one was at the full application
+                             (firmware.adaptive)
       since_release[b] uint8 ticks since the bogie's last release tick (saturating
                              at 255)
       rising[b]       uint8  on the previous tick a wheelset of the bogie

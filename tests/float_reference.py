@@ -490,9 +490,9 @@ class FloatAdaptive(FloatCore):
             elif b == probed:
                 m, self.mod[b], self.prevent[b] = BOGIE_RELEASE, False, 0
             else:
-                at_full = not self.mod[b] and self.p_est[b] >= self.model.full - self.model.seg / 2
+                after_fill = self.filled[b] or not self.mod[b]  # a release is a runaway
                 m = self._anticipate(
-                    b, self._modulate(b, out.creep, dv, dv_est, lim, active), at_full
+                    b, self._modulate(b, out.creep, dv, dv_est, lim, active), after_fill
                 )
             if m == BOGIE_HOLD and self.out_run[b] >= limit:
                 m, self.steps[b] = BOGIE_FILL, 0  # the break before the safety timer
@@ -551,16 +551,15 @@ class FloatAdaptive(FloatCore):
         if self.probe_run > 5:
             self.probe = 3
 
-    def _anticipate(self, b: int, mode: int, at_full: bool) -> int:
-        """A runaway from the full application arms anticipate_release_ticks release
-        ticks on every other bogie at it; an armed bogie releases them unless its own
-        wheels decide, then re-applies as after a runaway from where they leave it."""
+    def _anticipate(self, b: int, mode: int, after_fill: bool) -> int:
+        """A runaway (a release after a fill, or from outside modulation) arms
+        anticipate_release_ticks release ticks on every other bogie at the full
+        application; an armed bogie releases them unless its own wheels decide, then
+        re-applies as after a runaway from where they leave it."""
         m, full_end = self.model, self.model.full - self.model.seg / 2
         if mode == BOGIE_RELEASE:
-            # The comparisons with the full application that decide here (at_full too).
-            self._near(self.p_est[b], full_end, self.PRESS_EPS)
             self.prevent[b] = 0
-            if at_full:
+            if after_fill:
                 for k in range(3):
                     if k != b and not self.mod[k]:
                         self._near(self.p_est[k], full_end, self.PRESS_EPS)

@@ -26,7 +26,7 @@ from firmware.faults import (
     WHEEL_FAULTY_MASK,
 )
 from firmware.fixed import WHEEL_FACTOR_ONE
-from firmware.slide_logic import BOGIE_FILL, BOGIE_RELEASE
+from firmware.slide_logic import BOGIE_FILL, BOGIE_HOLD, BOGIE_RELEASE
 from firmware.state import CoreInputs, CoreOutputs, CoreState
 from plant_sim.params import WagonParams
 from plant_sim.scenario import Scenario
@@ -677,6 +677,51 @@ def test_a_runaway_two_ticks_after_a_slow_step_doubles_the_next_first_spacing() 
     st.mod_active[0], st.filled[0], st.step_count[0], st.near_hold[0] = 1, 1, 5, 30
     assert modulate(st, 0, creep, 0, lim, 1) == BOGIE_RELEASE
     assert st.near_hold[0] == 16 and st.hold_len[0] == 16
+
+
+def test_a_modulating_bogies_runaway_after_a_fill_arms_the_bogie_at_the_full_application() -> None:
+    """A wagon at 15 m/s.  After tick 2, bogie 0 modulates at 2.5 bar with a fill
+    step on its last tick (back on good rail, re-applying), bogie 1 is at the full
+    application and bogie 2 modulates at 2.0 bar.  From tick 4 wheelset 0 loses
+    0.3 m/s per tick (3 m/s^2, three times slide_decel) while the others keep their
+    speed: bogie 0 runs away, and the rail that did it lies ahead of bogie 1, which
+    stands on rail that takes the full application.  Bogie 1 then releases
+    anticipate_release_ticks (2) ticks from that tick on (it comes after bogie 0 in
+    the tick) and waits one bogie pitch (15.3 m, no margin; 1.5 m of it travelled on
+    that tick) before it steps up; bogie 2, whose own wheels decide, is left as it
+    was."""
+    st = init(adaptive_cal())
+    assert abs(st.bogie_pitch / 65536 - 15.3) < 1e-4 and st.follow_margin == 0
+    v = 15.0
+    encs = [
+        EncoderSim(R_CAL, PPR, clock_offset_us=99_991 * j, count_offset=300 * j, v0=v)
+        for j in range(6)
+    ]
+    inp, out = CoreInputs(), CoreOutputs()
+    states, follow = [], []
+    for k in range(8):
+        t = 0.097 + k * TICK
+        for j in range(6):
+            slip = 0.3 * max(0, k - 3) if j == 0 else 0.0
+            encs[j].drive_to(t + TICK, v - slip)
+        latch_into(encs, inp, [t] * 6)
+        step(st, inp, out)
+        if k == 2:
+            st.mod_active[0], st.filled[0], st.step_count[0] = 1, 1, 0
+            st.p_est[0], st.p_slip[0], st.hold_len[0] = round(2.5 * 65536), st.p_full, 16
+            st.mod_active[1], st.p_est[1] = 0, st.p_full
+            st.mod_active[2], st.filled[2], st.step_count[2] = 1, 0, 0
+            st.p_est[2], st.p_slip[2], st.hold_len[2] = round(2.0 * 65536), st.p_full, 30
+        elif k > 2:
+            states.append(list(out.bogie_state))
+            follow.append(st.follow[1])
+    first = next(i for i, s in enumerate(states) if s[0] == BOGIE_RELEASE)
+    assert first > 0 and all(s[1] == BOGIE_FILL for s in states[:first]), states
+    assert [s[1] for s in states[first:]] == [BOGIE_RELEASE] * 2 + [BOGIE_HOLD] * (
+        len(states) - first - 2
+    ), states
+    assert BOGIE_RELEASE not in [s[2] for s in states], states
+    assert abs(follow[first] / 65536 - (15.3 - v * TICK)) < 0.01, follow
 
 
 def test_a_runaway_from_the_full_application_needs_a_quarter_of_the_lowest_target() -> None:

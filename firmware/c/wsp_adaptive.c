@@ -160,7 +160,7 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
             int32_t lim = wsp_sat32((int64_t)v->target[b] + margin);
             uint32_t found;
             uint32_t mode;
-            uint32_t at_full;
+            uint32_t after_fill;
             uint32_t bad;
             v->pulse[b] = 0;
             found = wsp_check_recovery(
@@ -181,9 +181,11 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
                 v->mod_active[b] = 0;
                 v->prevent[b] = 0;
             } else {
-                at_full = wsp_at_full(st, b);
+                /* A release now is a runaway if the bogie has filled since its last
+                 * release or did not modulate (modulate's p_slip rule). */
+                after_fill = (v->filled[b] != 0 || v->mod_active[b] == 0) ? 1u : 0u;
                 mode = wsp_anticipate(
-                    st, b, wsp_modulate(st, b, out->creep, dv_est, lim, active), at_full);
+                    st, b, wsp_modulate(st, b, out->creep, dv_est, lim, active), after_fill);
             }
             if (mode == WSP_BOGIE_HOLD && (int32_t)v->out_run[b] >= hold_limit) {
                 /* A hold that reached its limit ends in one fill step. */
@@ -596,7 +598,7 @@ static uint32_t wsp_near_spacing(const wsp_core_state_t *st, int b)
     return n;
 }
 
-uint32_t wsp_anticipate(wsp_core_state_t *st, int b, uint32_t mode, uint32_t at_full)
+uint32_t wsp_anticipate(wsp_core_state_t *st, int b, uint32_t mode, uint32_t after_fill)
 {
     wsp_core_vars_t *v = &st->v;
     const wsp_core_consts_t *c = &st->c;
@@ -604,7 +606,7 @@ uint32_t wsp_anticipate(wsp_core_state_t *st, int b, uint32_t mode, uint32_t at_
     int k;
     if (mode == WSP_BOGIE_RELEASE) {
         v->prevent[b] = 0;
-        if (at_full != 0u) {
+        if (after_fill != 0u) {
             for (k = 0; k < WSP_N_BOGIES; k++) {
                 if (k != b && wsp_at_full(st, k) != 0u) {
                     v->prevent[k] = c->anticipate;
