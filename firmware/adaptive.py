@@ -196,12 +196,13 @@ leading bogie has no warning: a loaded wheel that meets low rail at or near the 
 application locks for 0.3-1 s below about 45 km/h before the cylinder vents to what the
 rail takes (four of the five runs of beyond-programme that lock a wheel lock their
 leading wheelset, at 30-35 km/h; the fifth its middle bogie's, at 5 km/h from the full
-application, where a wheel stops within a tick). And it cannot tell every wheelset sliding together,
-slower than its bounds, from the wagon's own deceleration: v_est follows the fastest
-wheel down within the modulating bound and the pressure bound (``pressure_bound``),
-every creep then reads small, and the bogies hold with their wheels in the slide. The
-pressure bound is loose where the estimate reads high: an empty wagon on the lowest rail
-decelerates 0.2-0.3 m/s^2 while the bound allows about 0.6. On beyond-programme's
+application, where a wheel stops within a tick). And it cannot tell every wheelset
+sliding together, slower than its bounds, from the wagon's own deceleration: v_est
+follows the fastest wheel down within the modulating bound and the pressure bound
+(``pressure_bound``), every creep then reads small, and the bogies hold with their
+wheels in the slide. The pressure bound is loose where the estimate reads high: an
+empty wagon on the lowest rail decelerates 0.2-0.3 m/s^2 while the bound allows about
+0.6. On beyond-programme's
 ca1945585348 (empty, degraded*0.4, 140 km/h) v_est read up to 56 % below the wagon with
 the modulating bound alone, up to 11.5 % with the pressure bound; the most over both
 matrices' low-adhesion runs is 15 % (`wsp sim --scenario MATRIX:CASE --ticks F.csv`,
@@ -378,10 +379,8 @@ def step_adaptive(st: CoreState, inputs: CoreInputs, out: CoreOutputs) -> None:
                 st.mod_active[b] = 0
                 st.prevent[b] = 0
             else:
-                # A release now is a runaway if the bogie has filled since its last
-                # release or did not modulate (modulate's p_slip rule).
-                after_fill = 1 if st.filled[b] != 0 or st.mod_active[b] == 0 else 0
-                mode = anticipate(st, b, modulate(st, b, creep, dv_est, lim, active), after_fill)
+                runaway = release_is_runaway(st, b)  # before modulate changes it
+                mode = anticipate(st, b, modulate(st, b, creep, dv_est, lim, active), runaway)
             if mode == BOGIE_HOLD and st.out_run[b] >= hold_limit:
                 # A hold that reached its limit ends in one fill step.
                 mode = BOGIE_FILL
@@ -443,6 +442,13 @@ def pressure_bound(st: CoreState) -> int:
     if st.debug:
         st.width_violations += violations_i64(prod)
     return st.rest_dec_dt + prod // (N_BOGIES * st.p_full)  # p_full > 0
+
+
+def release_is_runaway(st: CoreState, b: int) -> int:
+    """1 if a release of bogie b now is a runaway (the wheels could not take the
+    pressure): it has filled since its last release, or does not modulate; else 0 (a
+    further pulse of the same release)."""
+    return 1 if st.filled[b] != 0 or st.mod_active[b] == 0 else 0
 
 
 def at_full_application(st: CoreState, b: int) -> int:
@@ -714,7 +720,7 @@ def modulate(st: CoreState, b: int, creep: list[int], dv_est: int, lim: int, act
             st.rail_back[b] = 0
             st.follow[b] = 0  # its own wheels on that rail decide from now
             # The first release since a fill: the wheel could not take this pressure.
-            if st.filled[b] != 0 or st.mod_active[b] == 0:
+            if release_is_runaway(st, b):
                 st.p_slip[b] = p
                 st.near_hold[b] = near_spacing(st, b)
             st.mod_active[b] = 1
@@ -794,15 +800,15 @@ def near_spacing(st: CoreState, b: int) -> int:
     return n
 
 
-def anticipate(st: CoreState, b: int, mode: int, after_fill: int) -> int:
+def anticipate(st: CoreState, b: int, mode: int, runaway: int) -> int:
     """Bogie b's state after the anticipation (module doc): ``mode`` as modulate
-    decided it, ``after_fill`` 1 if b has filled since its last release or was not
-    modulating before this tick (a release is then a runaway).  A runaway arms ``anticipate``
-    release ticks on every other bogie at the full application; an armed bogie releases
-    them (unless its own wheels decide) and then re-applies as after a runaway."""
+    decided it, ``runaway`` release_is_runaway(b) before this tick's modulate.  A
+    runaway arms ``anticipate`` release ticks on every other bogie at the full
+    application; an armed bogie releases them (unless its own wheels decide) and then
+    re-applies as after a runaway."""
     if mode == BOGIE_RELEASE:
         st.prevent[b] = 0
-        if after_fill != 0:
+        if runaway != 0:
             k = 0
             while k < N_BOGIES:
                 if k != b and at_full_application(st, k) != 0:

@@ -490,9 +490,9 @@ class FloatAdaptive(FloatCore):
             elif b == probed:
                 m, self.mod[b], self.prevent[b] = BOGIE_RELEASE, False, 0
             else:
-                after_fill = self.filled[b] or not self.mod[b]  # a release is a runaway
+                runaway = self._runaway(b)  # before _modulate changes it
                 m = self._anticipate(
-                    b, self._modulate(b, out.creep, dv, dv_est, lim, active), after_fill
+                    b, self._modulate(b, out.creep, dv, dv_est, lim, active), runaway
                 )
             if m == BOGIE_HOLD and self.out_run[b] >= limit:
                 m, self.steps[b] = BOGIE_FILL, 0  # the break before the safety timer
@@ -551,7 +551,12 @@ class FloatAdaptive(FloatCore):
         if self.probe_run > 5:
             self.probe = 3
 
-    def _anticipate(self, b: int, mode: int, after_fill: bool) -> int:
+    def _runaway(self, b: int) -> bool:
+        """A release of bogie b now is a runaway: a fill since its last release, or
+        no modulation."""
+        return self.filled[b] or not self.mod[b]
+
+    def _anticipate(self, b: int, mode: int, runaway: bool) -> int:
         """A runaway (a release after a fill, or from outside modulation) arms
         anticipate_release_ticks release ticks on every other bogie at the full
         application; an armed bogie releases them unless its own wheels decide, then
@@ -559,7 +564,7 @@ class FloatAdaptive(FloatCore):
         m, full_end = self.model, self.model.full - self.model.seg / 2
         if mode == BOGIE_RELEASE:
             self.prevent[b] = 0
-            if after_fill:
+            if runaway:
                 for k in range(3):
                     if k != b and not self.mod[k]:
                         self._near(self.p_est[k], full_end, self.PRESS_EPS)
@@ -746,7 +751,7 @@ class FloatAdaptive(FloatCore):
             if mode == BOGIE_RELEASE:
                 self.rail_back[b] = False
                 self.follow[b] = 0.0
-                if self.filled[b] or not self.mod[b]:
+                if self._runaway(b):
                     self.p_slip[b] = pe
                     self.near_hold[b] = self._near_spacing(b)
                 self.mod[b], self.steps[b] = True, 0

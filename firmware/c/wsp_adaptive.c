@@ -16,6 +16,14 @@ static uint32_t wsp_at_full(const wsp_core_state_t *st, int b)
     return (st->v.mod_active[b] == 0 && st->v.p_est[b] >= st->c.p_end) ? 1u : 0u;
 }
 
+/* 1 if a release of bogie b now is a runaway: it has filled since its last release, or
+ * does not modulate; 0 for a further pulse of the same release
+ * (adaptive.release_is_runaway). */
+static uint32_t wsp_release_is_runaway(const wsp_core_state_t *st, int b)
+{
+    return (st->v.filled[b] != 0 || st->v.mod_active[b] == 0) ? 1u : 0u;
+}
+
 /* 1 if bogie b modulates and each of its wheelsets unusable this tick (bit j of
  * unusable) is only missing: not faulty, its last speed still held (adaptive.awaited). */
 static uint32_t wsp_awaited(const wsp_core_state_t *st, int b, uint32_t unusable)
@@ -160,7 +168,7 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
             int32_t lim = wsp_sat32((int64_t)v->target[b] + margin);
             uint32_t found;
             uint32_t mode;
-            uint32_t after_fill;
+            uint32_t runaway;
             uint32_t bad;
             v->pulse[b] = 0;
             found = wsp_check_recovery(
@@ -181,11 +189,9 @@ void wsp_step_adaptive(wsp_core_state_t *st, const wsp_core_inputs_t *in,
                 v->mod_active[b] = 0;
                 v->prevent[b] = 0;
             } else {
-                /* A release now is a runaway if the bogie has filled since its last
-                 * release or did not modulate (modulate's p_slip rule). */
-                after_fill = (v->filled[b] != 0 || v->mod_active[b] == 0) ? 1u : 0u;
+                runaway = wsp_release_is_runaway(st, b); /* before modulate changes it */
                 mode = wsp_anticipate(
-                    st, b, wsp_modulate(st, b, out->creep, dv_est, lim, active), after_fill);
+                    st, b, wsp_modulate(st, b, out->creep, dv_est, lim, active), runaway);
             }
             if (mode == WSP_BOGIE_HOLD && (int32_t)v->out_run[b] >= hold_limit) {
                 /* A hold that reached its limit ends in one fill step. */
@@ -504,7 +510,7 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
             v->rail_back[b] = 0;
             v->follow[b] = 0; /* its own wheels on that rail decide from now */
             /* The first release since a fill: the wheel could not take this pressure. */
-            if (v->filled[b] != 0 || v->mod_active[b] == 0) {
+            if (wsp_release_is_runaway(st, b) != 0u) {
                 v->p_slip[b] = p;
                 v->near_hold[b] = (uint8_t)wsp_near_spacing(st, b);
             }
@@ -598,7 +604,7 @@ static uint32_t wsp_near_spacing(const wsp_core_state_t *st, int b)
     return n;
 }
 
-uint32_t wsp_anticipate(wsp_core_state_t *st, int b, uint32_t mode, uint32_t after_fill)
+uint32_t wsp_anticipate(wsp_core_state_t *st, int b, uint32_t mode, uint32_t runaway)
 {
     wsp_core_vars_t *v = &st->v;
     const wsp_core_consts_t *c = &st->c;
@@ -606,7 +612,7 @@ uint32_t wsp_anticipate(wsp_core_state_t *st, int b, uint32_t mode, uint32_t aft
     int k;
     if (mode == WSP_BOGIE_RELEASE) {
         v->prevent[b] = 0;
-        if (after_fill != 0u) {
+        if (runaway != 0u) {
             for (k = 0; k < WSP_N_BOGIES; k++) {
                 if (k != b && wsp_at_full(st, k) != 0u) {
                     v->prevent[k] = c->anticipate;

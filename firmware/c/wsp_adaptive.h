@@ -56,9 +56,8 @@ uint32_t wsp_modulate(wsp_core_state_t *st, int b, const int32_t *creep, int32_t
                       int32_t lim, uint32_t active);
 
 /* Bogie b's state after the anticipation (adaptive.anticipate): mode as modulate
- * decided it, after_fill 1 if b has filled since its last release or was not
- * modulating (a release is then a runaway). */
-uint32_t wsp_anticipate(wsp_core_state_t *st, int b, uint32_t mode, uint32_t after_fill);
+ * decided it, runaway wsp_release_is_runaway(b) before this tick's modulate. */
+uint32_t wsp_anticipate(wsp_core_state_t *st, int b, uint32_t mode, uint32_t runaway);
 
 /* Wheelset j's creep c as the no-recovery check sees it: at most lim while the wheel
  * re-accelerates faster than reacc_dv, also above WSP_AD_DEEP_SLIDE (a locked wheel is
