@@ -94,7 +94,7 @@ class HostBoard:
         self.control = _open_pty()
         self.qemu: subprocess.Popen[bytes] | None = None
         self._stop = threading.Event()
-        # QEMU is started by this thread and gets SIGTERM when it ends (die_with_parent)
+        # QEMU is started by this thread and gets SIGKILL when it ends (die_with_parent)
         self._thread = threading.Thread(target=self._serve, name="pil-host-board", daemon=True)
         self._thread.start()
 

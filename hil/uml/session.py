@@ -3,8 +3,8 @@
 UML runs as a kernel process that forks helper processes; the guest is started in a
 session of its own (``start_new_session``), so the session id, which is the kernel's
 PID, finds every one of them in ``/proc``.  No guest outlives the process that booted
-it: the kernel gets SIGTERM when its parent dies (PR_SET_PDEATHSIG), and SIGTERM to
-the owner unwinds its clean-up like Ctrl-C.
+it: the kernel gets SIGKILL when its parent dies (PR_SET_PDEATHSIG; its helpers die with
+it), and SIGTERM to the owner unwinds its clean-up like Ctrl-C.
 """
 
 from __future__ import annotations
@@ -39,13 +39,20 @@ def session_members(sid: int) -> list[int]:
 
 
 def die_with_parent() -> None:  # runs in the child between fork and exec
-    """The guest gets SIGTERM (which makes UML stop its helpers and exit) when the
-    process that booted it dies, even by SIGKILL: no guest outlives its owner."""
+    """The child (a UML kernel, a QEMU) gets SIGKILL when the process that booted it
+    dies, even by SIGKILL: nothing it starts outlives its owner.
+
+    SIGKILL, not SIGTERM: UML's SIGTERM handler can spin instead of exiting (a UML
+    kernel was seen at 99 % CPU minutes after its owner was killed, on a loaded
+    machine), and nobody is left to follow it with SIGKILL.  UML's helper processes
+    die with their kernel (within 0.25 s of a SIGKILL to it, measured); the owner's work
+    directory, where UML keeps its umid files, is left as any SIGKILL leaves it.  A
+    live owner still stops its guest with SIGTERM first (``stop``)."""
     import ctypes
 
     with contextlib.suppress(OSError, AttributeError):
         libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
+        libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
 
 
 @contextlib.contextmanager
