@@ -67,6 +67,15 @@ class Firmware:
     """Build or check what the firmware needs; FirmwareError if it cannot."""
     argv: Callable[[FirmwareRun], list[str]]
     """The command that starts it (after ``prepare``)."""
+    fault_wait_s: float = 0.15
+    """How long a lockstep fault run's plant waits for the ValveCommand of a tick (s)
+    before it counts the command lost and runs the tick on the last valves: long
+    enough that a command still on its way is never taken for one the fault lost (the
+    plant would then hold the valves past what the core decided, and the valve
+    drivers fall back to fill, which the campaign would charge to the fault), short
+    enough that a fault losing frames on every tenth tick does not stretch a run
+    many times.  0.15 s for a process on the bus: with the Python and the C firmware,
+    the reduced campaign's runs whose faults lose no frames miss no command."""
 
 
 def _common_args(run: FirmwareRun) -> list[str]:
@@ -179,8 +188,12 @@ FIRMWARES: dict[str, Firmware] = {
                        _python_argv),
     "c": Firmware("c", "the C core and board glue on SocketCAN (firmware/c/linux)", _c_prepare,
                   _c_argv),
+    # The board answers through its UART, a pty and the slcan bridge, from a QEMU on
+    # the host when the bus is in a UML guest: 80 ms a tick on average in the guest,
+    # and above 0.15 s on 30-90 of a run's 430-510 ticks, also where the fault loses
+    # no frames (the reduced campaign, 2-core machine); 0.5 s is a board that stalls.
     "m4": Firmware("m4", "the C image on an emulated Cortex-M4 (QEMU mps2-an386) over slcan "
-                   "(hil/pil)", _m4_prepare, _m4_argv),
+                   "(hil/pil)", _m4_prepare, _m4_argv, fault_wait_s=0.5),
 }  # fmt: skip
 """Every firmware ``wsp hil --firmware`` accepts; a new one registers here."""
 

@@ -53,7 +53,6 @@ class HilSettings:
     fault: str | None = None  # a hil.faults SPEC: plant on `channel`, firmware on fault_channel
     fault_channel: str = "vcan1"
     fault_seed: int = 1
-    fault_command_timeout_s: float = 0.15  # lockstep wait per tick when frames may be lost
     rt_priority: int | None = 50  # realtime mode: the firmware's SCHED_FIFO priority
     firmware: str = "python"  # a hil.firmwares name
     nvm: Path | None = None  # the firmware's NVM file (learned factors); None: OUT/nvm.bin
@@ -357,6 +356,7 @@ def run_hil_fault(st: HilSettings) -> tuple[int, dict[str, Any]]:
     out = st.out
     out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
+    fault_wait = firmwares.get(st.firmware).fault_wait_s  # lockstep wait per tick
     ifc = {"interface": st.interface} if st.interface else {}
     rec_buses = [
         open_bus(None, **ifc, channel=st.channel),
@@ -415,7 +415,7 @@ def run_hil_fault(st: HilSettings) -> tuple[int, dict[str, Any]]:
         fw = _start_firmware(st, sc, out, st.fault_channel, fw_log, env)
         plant = _start_plant(
             st, sc, out, plant_log, env,
-            ["--command-timeout", str(st.fault_command_timeout_s), *plant_args(faults)],
+            ["--command-timeout", str(fault_wait), *plant_args(faults)],
         )  # fmt: skip
         deadline = time.monotonic() + st.timeout_s
         killed_at: float | None = None
@@ -441,7 +441,7 @@ def run_hil_fault(st: HilSettings) -> tuple[int, dict[str, Any]]:
                 # firmware's answers the plant advances one tick per command timeout,
                 # so half of one later the watch has caught up with it: the restart
                 # then comes `restart` s after the firmware's last answer.
-                time.sleep(st.fault_command_timeout_s / 2)
+                time.sleep(fault_wait / 2)
                 t_sim = syncs.t
                 killed_at = t_sim
                 events.append({"event": "kill", "plant_time_s": t_sim})

@@ -175,5 +175,23 @@ def test_reduced_fault_campaign_passes_with_m4(pil_out: Path) -> None:
     assert _status(pil_out)["campaign"] == 0
 
 
+def test_no_board_answer_is_taken_for_a_lost_one(pil_out: Path) -> None:
+    """In the campaign's runs whose fault loses, alters or adds no frame and leaves the
+    board running, the plant misses no ValveCommand: each answer, however late the
+    emulated board sends it, is waited for (hil.firmwares, ``fault_wait_s``)."""
+    summary = json.loads((pil_out / "campaign" / "faults.json").read_text())
+    judged = 0
+    for row in summary["rows"]:
+        run = Path(row["run_dir"])
+        gw = json.loads((run / "gateway_stats.json").read_text())
+        touched = sum(gw[k] for k in ("dropped", "duplicated", "corrupted", "delayed", "flooded"))
+        if touched or row["fault"].startswith("kill"):
+            continue
+        judged += 1
+        plant = json.loads((run / "plant_stats.json").read_text())
+        assert plant["missed_commands"] == 0, (row["fault"], plant)
+    assert judged >= 3  # stuck, dead and the two radius faults of REDUCED_FAULTS
+
+
 if __name__ == "__main__":
     raise SystemExit(_drive(Path(sys.argv[1])))
