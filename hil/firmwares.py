@@ -188,10 +188,8 @@ FIRMWARES: dict[str, Firmware] = {
                        _python_argv),
     "c": Firmware("c", "the C core and board glue on SocketCAN (firmware/c/linux)", _c_prepare,
                   _c_argv),
-    # The board answers through its UART, a pty and the slcan bridge, from a QEMU on
-    # the host when the bus is in a UML guest: 80 ms a tick on average in the guest,
-    # and above 0.15 s on 30-90 of a run's 430-510 ticks, also where the fault loses
-    # no frames (the reduced campaign, 2-core machine); 0.5 s is a board that stalls.
+    # The board answers through its UART, a pty and the slcan bridge, often later
+    # than 0.15 s (docs/porting.md, "Realtime over slcan"); 0.5 s is a board that stalls.
     "m4": Firmware("m4", "the C image on an emulated Cortex-M4 (QEMU mps2-an386) over slcan "
                    "(hil/pil)", _m4_prepare, _m4_argv, fault_wait_s=0.5),
 }  # fmt: skip
